@@ -1,0 +1,39 @@
+# Set-up on a fresh machine: `make sim` (the main job on the twin) and `make test`.
+VENV    := .venv
+PY      := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed
+# torch and torchvision are pinned to the builds that lie on the lab machines' local disk,
+# so pip never pulls a second multi-GB build.
+TORCH   := torch==2.14.1 torchvision==0.29.1
+
+# MuJoCo renders offscreen through EGL when there is no display.
+ifeq ($(DISPLAY),)
+export MUJOCO_GL ?= egl
+endif
+
+.PHONY: install sim test bench clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml Makefile
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q $(TORCH)
+	$(PY) -m pip install -q -e '.[dev]'
+	# ultralytics drags in opencv-python (GUI build) beside the headless one; both own cv2/,
+	# so remove the GUI build and reinstall the headless files last.
+	$(PY) -m pip uninstall -y -q opencv-python || true
+	$(PY) -m pip install -q --force-reinstall --no-deps opencv-python-headless
+	$(PY) -c "import cv2, mujoco, mink, h5py, torch, viser, zenoh, pyrealsense2, ultralytics"
+	touch $(STAMP)
+
+sim: install
+	$(VENV)/bin/teleop-app --sim
+
+test: install
+	$(PY) -m pytest -q
+
+bench: install
+	$(PY) -m benchmarks.run
+
+clean:
+	rm -rf $(VENV) .pytest_cache

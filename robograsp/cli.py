@@ -1,0 +1,122 @@
+"""The `robograsp` command line: the one place its subcommands and options are declared.
+
+Each subcommand parses into a config dataclass and calls a plain function, which the tests
+call directly. Errors derived from RoboGraspError print one line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from robograsp.errors import RoboGraspError
+
+Handler = Callable[[argparse.Namespace], int]
+
+
+def _cmd_collect(args: argparse.Namespace) -> int:
+    from robograsp.collect import CollectConfig, collect
+    from robograsp.sim.scene import SceneConfig
+
+    cfg = CollectConfig(
+        task=args.task, episodes=args.episodes, out=args.out, seed=args.seed,
+        target=args.target, placement=args.placement, robot=args.robot, fps=args.fps,
+        record=not args.no_record,
+        scene=SceneConfig(image_width=args.width, image_height=args.height),
+    )
+    result = collect(cfg)
+    summary = result.to_json()
+    if args.json:
+        summary.pop("files")
+        print(json.dumps(summary))
+    else:
+        print(f"{result.successes}/{result.episodes} expert episodes succeeded")
+        for name, s in result.per_target.items():
+            gsr = 100.0 * s.grasp_successes / s.grasp_attempts if s.grasp_attempts else 0.0
+            print(f"  {name:28s} TSR {100.0 * s.successes / s.episodes:5.1f}%  GSR {gsr:5.1f}%"
+                  f"  ({s.episodes} episodes)")
+        if result.paths:
+            print(f"saved {len(result.paths)} episodes to {cfg.out.resolve()}")
+    return 0
+
+
+def _cmd_dataset_check(args: argparse.Namespace) -> int:
+    from robograsp.data.check import check_dataset
+
+    report = check_dataset(args.dir, decode_images=not args.no_images)
+    if args.json:
+        print(json.dumps(report.to_json()))
+    else:
+        for path, problems in report.bad.items():
+            for problem in problems:
+                print(f"BAD {problem}" if str(path) in problem else f"BAD {path}: {problem}")
+        for path in report.partial:
+            print(f"INCOMPLETE {path} (an episode still being written, or left by a crash)")
+        print(f"{len(report.good)} good, {len(report.bad)} bad, {len(report.partial)} incomplete")
+    return 0 if report.ok else 1
+
+
+def _cmd_dataset_info(args: argparse.Namespace) -> int:
+    from robograsp.data.check import dataset_info
+
+    info = dataset_info(args.dir)
+    if args.json:
+        print(json.dumps(info))
+    else:
+        for key, value in info.items():
+            print(f"{key:>14}: {value}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="robograsp", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("collect", help="record scripted expert demonstrations in the twin")
+    p.add_argument("--task", required=True, choices=["pick_big", "pick_cup", "pick_goods"])
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--out", type=Path, default=Path("recordings"))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--target", default=None, help="one target (default: all, round-robin)")
+    p.add_argument("--placement", type=int, default=None, help="one placement index")
+    p.add_argument("--robot", default="rg6", help="built-in robot name or robot spec YAML")
+    p.add_argument("--fps", type=float, default=10.0, help="control/recording rate [Hz]")
+    p.add_argument("--width", type=int, default=320)
+    p.add_argument("--height", type=int, default=240)
+    p.add_argument("--no-record", action="store_true",
+                   help="only score the expert; write nothing (no rendering, fast)")
+    p.add_argument("--json", action="store_true", help="print a final JSON summary line")
+    p.set_defaults(handler=_cmd_collect)
+
+    d = sub.add_parser("dataset", help="check or summarise a folder of episodes")
+    dsub = d.add_subparsers(dest="dataset_command", required=True)
+    c = dsub.add_parser("check", help="validate every episode; exit 1 if any is bad")
+    c.add_argument("dir", type=Path)
+    c.add_argument("--no-images", action="store_true", help="skip decoding every frame")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(handler=_cmd_dataset_check)
+    i = dsub.add_parser("info", help="episodes, frames, tasks, targets, success rate")
+    i.add_argument("dir", type=Path)
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(handler=_cmd_dataset_info)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    handler: Handler = args.handler
+    try:
+        return handler(args)
+    except RoboGraspError as exc:
+        print(f"robograsp: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("robograsp: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

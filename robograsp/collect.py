@@ -1,0 +1,181 @@
+"""`robograsp collect`: scripted expert demonstrations in the twin, one HDF5 file each."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from robograsp.control.ee_controller import EEController
+from robograsp.control.ik import IKController
+from robograsp.data.meta import CameraInfo, EpisodeMeta
+from robograsp.data.writer import EpisodeWriter
+from robograsp.errors import ConfigError
+from robograsp.experts.scripted import ScriptedExpert
+from robograsp.sim.observe import observe
+from robograsp.sim.robot_spec import load_robot_spec
+from robograsp.sim.scene import SceneConfig
+from robograsp.sim.twin import Twin
+from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
+from robograsp.tasks.registry import get_task
+from robograsp.tasks.spec import TaskSpec
+
+ACTION_LAYOUT = ("x", "y", "z", "gripper")
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """Options of `robograsp collect`.
+
+    target: one target, or None to cycle through the task's targets.
+    fps: control and recording rate [Hz].
+    max_seconds: episode time limit [s].
+    settle_seconds: recording continues this long after success is reached [s].
+    record: write episodes (False only scores the expert, much faster: no rendering).
+    """
+
+    task: str
+    episodes: int
+    out: Path = Path("recordings")
+    seed: int = 0
+    target: str | None = None
+    placement: int | None = None
+    robot: str = "rg6"
+    fps: float = 10.0
+    max_seconds: float = 15.0
+    settle_seconds: float = 0.3
+    record: bool = True
+    scene: SceneConfig = field(default_factory=SceneConfig)
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ConfigError(f"--episodes must be >= 1, got {self.episodes}")
+        if not 1.0 <= self.fps <= 60.0:
+            raise ConfigError(f"--fps must be in 1..60 Hz, got {self.fps}")
+        task = get_task(self.task)
+        if self.target is not None:
+            task.target(self.target)
+
+
+@dataclass
+class TargetStats:
+    episodes: int = 0
+    successes: int = 0
+    grasp_attempts: int = 0
+    grasp_successes: int = 0
+
+
+@dataclass
+class CollectResult:
+    task: str
+    episodes: int = 0
+    successes: int = 0
+    paths: list[Path] = field(default_factory=list)
+    per_target: dict[str, TargetStats] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "task": self.task, "episodes": self.episodes, "successes": self.successes,
+            "success_rate": self.successes / self.episodes if self.episodes else 0.0,
+            "files": [str(p) for p in self.paths],
+            "per_target": {k: vars(v) for k, v in self.per_target.items()},
+        }
+
+
+def _schedule(task: TaskSpec, cfg: CollectConfig, i: int) -> tuple[str, int | None]:
+    """Episode i's target and placement: targets round-robin, then placements in turn."""
+    names = [cfg.target] if cfg.target else list(task.target_names)
+    target = names[i % len(names)]
+    if cfg.placement is not None:
+        return target, cfg.placement
+    n_layouts = len(task.target(target).layouts)
+    return target, (i // len(names)) % n_layouts
+
+
+def collect(cfg: CollectConfig, progress: bool | None = None) -> CollectResult:
+    """Run cfg.episodes expert demonstrations; returns what was saved and how it went."""
+    task = get_task(cfg.task)
+    robot = load_robot_spec(cfg.robot)
+    ik = IKController(robot)
+    result = CollectResult(task=task.name)
+    twins: dict[str, Twin] = {}
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = tqdm(range(cfg.episodes), desc=f"collect {task.name}", unit="ep", disable=not show)
+    try:
+        for i in bar:
+            target, placement_index = _schedule(task, cfg, i)
+            rng = np.random.default_rng([cfg.seed, i])
+            placement = task.placement(target, placement_index, rng)
+            if target not in twins:
+                twins[target] = Twin(robot, task, target, placement, cfg.scene)
+            twin = twins[target]
+            twin.reset(placement)
+            ok, attempts, grasps, path = _run_episode(cfg, task, twin, ik, rng, placement.index)
+            stats = result.per_target.setdefault(target, TargetStats())
+            stats.episodes += 1
+            stats.successes += int(ok)
+            stats.grasp_attempts += attempts
+            stats.grasp_successes += grasps
+            result.episodes += 1
+            result.successes += int(ok)
+            if path is not None:
+                result.paths.append(path)
+            bar.set_postfix(success=f"{result.successes}/{result.episodes}")
+    finally:
+        for twin in twins.values():
+            twin.close()
+    return result
+
+
+def _run_episode(cfg: CollectConfig, task: TaskSpec, twin: Twin, ik: IKController,
+                 rng: np.random.Generator, placement: int
+                 ) -> tuple[bool, int, int, Path | None]:
+    dt = 1.0 / cfg.fps
+    controller = EEController(twin, ik)
+    expert = ScriptedExpert(twin, twin.target, rng, twin.ee_pose().pos)
+    success = SuccessMonitor(twin, twin.target)
+    grasp = GraspMonitor(twin, twin.target)
+
+    def on_tick(gripper: float) -> None:
+        grasp.update(gripper)
+        success.update()
+
+    writer = _open_writer(cfg, task, twin, placement) if cfg.record else None
+    try:
+        done_at: float | None = None
+        while twin.time < cfg.max_seconds:
+            obs = observe(twin, render=cfg.record)
+            position, gripper = expert.act(dt)
+            if writer is not None:
+                writer.add_step(**obs.as_step(), action=np.array([*position, gripper]))
+            controller.run(position, gripper, dt, on_tick)
+            if success.success and done_at is None:
+                done_at = twin.time
+            if done_at is not None and twin.time - done_at >= cfg.settle_seconds:
+                break
+        grasp.close()
+        path = None
+        if writer is not None:
+            path = writer.save(success.success, {"grasp_attempts": grasp.attempts,
+                                                 "grasp_successes": grasp.successes})
+        return success.success, grasp.attempts, grasp.successes, path
+    except BaseException:
+        if writer is not None:
+            writer.discard()
+        raise
+
+
+def _open_writer(cfg: CollectConfig, task: TaskSpec, twin: Twin, placement: int) -> EpisodeWriter:
+    prompt = tuple(float(v) for v in twin.grasp_box(twin.target)) if task.prompted else None
+    meta = EpisodeMeta(
+        task=task.name, target=twin.target, robot=twin.robot.name, source="expert",
+        fps=cfg.fps, class_names=task.class_names, action_layout=ACTION_LAYOUT,
+        joint_names=twin.robot.arm_joints, object_names=twin.objects, prompt_box=prompt,
+        seed=cfg.seed, placement=placement,
+    )
+    cameras = {c: CameraInfo(c, cfg.scene.image_width, cfg.scene.image_height,
+                             twin.intrinsics(c)) for c in twin.cameras}
+    return EpisodeWriter(cfg.out, meta, cameras)

@@ -1,0 +1,45 @@
+"""End-effector target -> IK -> joint targets on the twin, for one control period.
+
+Actions (from an expert, a policy or a replay) are held for one control period, during
+which the IK runs at `ik_hz` and the physics at the twin's rate. Expert data and policy
+rollouts go through this same path, so an action means the same thing in both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from robograsp.control.ik import IKController
+from robograsp.geometry import FloatArray, Pose
+from robograsp.sim.twin import Twin
+
+TOP_DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # tool z down, closing along base y
+
+
+class EEController:
+    """Drives a twin's tool to held targets through the shared IK controller."""
+
+    def __init__(self, twin: Twin, ik: IKController, ik_hz: float = 100.0,
+                 orientation: FloatArray = TOP_DOWN) -> None:
+        self.twin = twin
+        self.ik = ik
+        self.ik_dt = 1.0 / ik_hz
+        self.orientation = np.asarray(orientation, dtype=np.float64)
+        self.ik.reset(twin.arm_qpos())
+
+    def run(self, position: FloatArray, gripper: float, duration: float,
+            on_tick: Callable[[float], None] | None = None) -> None:
+        """Track tool position (3,) [m, base frame] and gripper command for `duration` [s].
+
+        `on_tick(gripper)` runs after every IK tick, for monitors that watch contacts.
+        """
+        target = Pose.make(position, self.orientation)
+        n = max(1, int(round(duration / self.ik_dt)))
+        for _ in range(n):
+            q = self.ik.step(target, self.ik_dt)
+            self.twin.command(q, gripper)
+            self.twin.step(self.ik_dt)
+            if on_tick is not None:
+                on_tick(gripper)

@@ -1,0 +1,165 @@
+"""The MuJoCo twin: one task scene, stepped at the physics rate, rendered on demand.
+
+The twin takes joint-position targets and a gripper command, exactly what a real arm driver
+takes, and reports what a driver and a camera would: joint positions, the tool pose, the
+gripper closure and images. It also exposes ground truth (object poses, contacts) that only
+a simulator has, for the tasks' scoring and the scripted experts.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from robograsp.errors import ConfigError
+from robograsp.geometry import FloatArray, Pose
+from robograsp.sim.robot_spec import RobotSpec
+from robograsp.sim.scene import FRONT_CAMERA, WRIST_CAMERA, SceneConfig, build_scene
+from robograsp.tasks.grasp_box import box_from_points, intrinsics_from_fovy
+from robograsp.tasks.spec import Placement, TaskSpec
+
+
+class Twin:
+    """Physics and cameras of one (robot, task, target) scene.
+
+    Joint commands are held between calls (zero-order hold), as position-controlled
+    servos do. Rendering is lazy so that runs without cameras never touch OpenGL.
+    """
+
+    def __init__(self, robot: RobotSpec, task: TaskSpec, target: str | None,
+                 placement: Placement, config: SceneConfig | None = None) -> None:
+        self.robot = robot
+        self.task = task
+        self.target = task.target(target).name
+        self.config = config or SceneConfig()
+        self.model = build_scene(robot, task, self.target, placement, self.config)
+        robot.validate_against(self.model)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._arm_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in robot.arm_joints])
+        self._arm_act = np.array([m.actuator(a).id for a in robot.arm_actuators])
+        self._grip_act = np.array([m.actuator(a).id for a in robot.gripper.actuators])
+        self._grip_qadr = np.array(
+            [m.jnt_qposadr[m.joint(j).id] for j in robot.gripper.joints])
+        self._ee_site = m.site(robot.ee_site).id
+        self._pads = tuple(m.geom(p).id for p in robot.gripper.pads)
+        self.objects = tuple(task.target(self.target).present)
+        self._obj_body = {n: m.body(n).id for n in self.objects}
+        self._obj_qadr = {n: m.jnt_qposadr[m.joint(f"{n}_free").id] for n in self.objects}
+        self.cameras = tuple(c for c in (FRONT_CAMERA, WRIST_CAMERA)
+                             if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, c) >= 0)
+        self._renderer: mujoco.Renderer | None = None
+        self.reset(placement)
+
+    # --- lifecycle -------------------------------------------------------------------
+    def reset(self, placement: Placement, q_arm: FloatArray | None = None) -> None:
+        """Put the arm at `q_arm` (default: home), open the gripper, place the objects."""
+        mujoco.mj_resetData(self.model, self.data)
+        q = np.asarray(self.robot.home_qpos if q_arm is None else q_arm, dtype=np.float64)
+        self.data.qpos[self._arm_qadr] = q
+        self.data.qpos[self._grip_qadr] = self.robot.gripper.joint_open
+        for name in self.objects:
+            x, y = placement.positions[name]
+            adr = self._obj_qadr[name]
+            self.data.qpos[adr:adr + 7] = [x, y, 0.0005, 1.0, 0.0, 0.0, 0.0]
+        self.command(q, 0.0)
+        mujoco.mj_forward(self.model, self.data)
+        self.step(0.2)  # let objects settle onto the table before anything is recorded
+        self.data.time = 0.0
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __enter__(self) -> "Twin":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- commands and stepping ----------------------------------------------------------
+    def command(self, q_arm: FloatArray, gripper: float) -> None:
+        """Set joint-position targets (N,) [rad] and the gripper command (0 open, 1 closed)."""
+        q = np.asarray(q_arm, dtype=np.float64)
+        if q.shape != (len(self._arm_act),) or not np.all(np.isfinite(q)):
+            raise ConfigError(f"arm command must be {len(self._arm_act)} finite values, got {q}")
+        self.data.ctrl[self._arm_act] = q
+        self.data.ctrl[self._grip_act] = self.robot.gripper.ctrl(float(gripper))
+
+    def step(self, duration: float) -> None:
+        """Advance the physics by `duration` [s] (rounded to whole physics steps)."""
+        n = max(1, int(round(duration / self.model.opt.timestep)))
+        mujoco.mj_step(self.model, self.data, nstep=n)
+
+    @property
+    def time(self) -> float:
+        """Seconds since the last reset."""
+        return float(self.data.time)
+
+    # --- what a robot driver reports ----------------------------------------------------
+    def arm_qpos(self) -> FloatArray:
+        return self.data.qpos[self._arm_qadr].copy()
+
+    def gripper_closure(self) -> float:
+        """Measured closure, 0 = open, 1 = closed."""
+        return self.robot.gripper.closure(list(self.data.qpos[self._grip_qadr]))
+
+    def ee_pose(self) -> Pose:
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, self.data.site_xmat[self._ee_site])
+        return Pose.make(self.data.site_xpos[self._ee_site], quat)
+
+    # --- ground truth -------------------------------------------------------------------
+    def object_pose(self, name: str) -> Pose:
+        body = self._obj_body[name]
+        return Pose.make(self.data.xpos[body], self.data.xquat[body])
+
+    def pad_contacts(self, name: str) -> tuple[list[FloatArray], list[FloatArray]]:
+        """World contact points between each pad (left, right) and object `name`."""
+        body = self._obj_body[name]
+        left: list[FloatArray] = []
+        right: list[FloatArray] = []
+        for i in range(self.data.ncon):
+            c = self.data.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            for pad, other, out in ((self._pads[0], None, left), (self._pads[1], None, right)):
+                del other
+                if pad in (g1, g2):
+                    obj_geom = g2 if g1 == pad else g1
+                    if self.model.geom_bodyid[obj_geom] == body:
+                        out.append(c.pos.copy())
+        return left, right
+
+    # --- cameras ------------------------------------------------------------------------
+    def render(self, camera: str) -> np.ndarray:
+        """(H, W, 3) uint8 RGB image from a camera (about 25 ms per frame on CPU Mesa)."""
+        if camera not in self.cameras:
+            raise ConfigError(f"unknown camera {camera!r}; valid: {', '.join(self.cameras)}")
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(
+                self.model, self.config.image_height, self.config.image_width)
+        self._renderer.update_scene(self.data, camera=camera)
+        return self._renderer.render().copy()
+
+    def intrinsics(self, camera: str) -> FloatArray:
+        fovy = float(self.model.cam_fovy[self.model.camera(camera).id])
+        return intrinsics_from_fovy(fovy, self.config.image_width, self.config.image_height)
+
+    def extrinsics(self, camera: str) -> FloatArray:
+        """(4, 4) camera-to-base transform (MuJoCo camera frame: looks along -z, y up)."""
+        cam = self.model.camera(camera).id
+        out = np.eye(4)
+        out[:3, :3] = self.data.cam_xmat[cam].reshape(3, 3)
+        out[:3, 3] = self.data.cam_xpos[cam]
+        return out
+
+    def grasp_box(self, name: str, camera: str = FRONT_CAMERA) -> FloatArray:
+        """(6,) ground-truth grasp box of object `name` in `camera` (class = task class id)."""
+        obj = self.task.object(name)
+        corners = obj.region.corners()
+        pose = self.object_pose(name)
+        world = corners @ pose.matrix()[:3, :3].T + pose.pos
+        return box_from_points(world, self.intrinsics(camera), self.extrinsics(camera),
+                               self.config.image_width, self.config.image_height,
+                               self.task.class_names.index(name))

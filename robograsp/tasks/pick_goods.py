@@ -1,0 +1,24 @@
+"""PickGoods: four retail items side by side at fixed positions; a prompt names the target.
+
+The prompt is the target's grasp box, so the scene alone does not say what to pick: DP has
+no way to know, RoboGrasp reads it from its grasp-box input. 100 demos per item.
+"""
+
+from robograsp.tasks.objects import goods_box
+from robograsp.tasks.spec import TargetSpec, TaskSpec
+
+_NAMES = ("chocolate_bar", "biscuit_pack", "mnm_box", "tissue_pack")
+_LAYOUT = ((0.50, -0.195), (0.50, -0.065), (0.50, 0.065), (0.50, 0.195))
+
+PICK_GOODS = TaskSpec(
+    name="pick_goods",
+    objects=(
+        goods_box("chocolate_bar", (0.16, 0.062, 0.028), (0.45, 0.22, 0.12, 1.0), 0.10),
+        goods_box("biscuit_pack", (0.11, 0.066, 0.05), (0.85, 0.30, 0.15, 1.0), 0.15),
+        goods_box("mnm_box", (0.05, 0.045, 0.09), (0.95, 0.80, 0.10, 1.0), 0.10),
+        goods_box("tissue_pack", (0.12, 0.082, 0.05), (0.92, 0.94, 0.97, 1.0), 0.06),
+    ),
+    targets=tuple(TargetSpec(n, _NAMES, (_LAYOUT,), 100, 1) for n in _NAMES),
+    jitter=0.005,
+    prompted=True,
+)

@@ -1,0 +1,17 @@
+"""Task lookup by name: the one list of tasks the CLI, the app and the evaluator share."""
+
+from __future__ import annotations
+
+from robograsp.errors import TaskError, unknown_choice
+from robograsp.tasks.pick_big import PICK_BIG
+from robograsp.tasks.pick_cup import PICK_CUP
+from robograsp.tasks.pick_goods import PICK_GOODS
+from robograsp.tasks.spec import TaskSpec
+
+TASKS: dict[str, TaskSpec] = {t.name: t for t in (PICK_BIG, PICK_CUP, PICK_GOODS)}
+
+
+def get_task(name: str) -> TaskSpec:
+    if name not in TASKS:
+        raise TaskError(unknown_choice("task", name, list(TASKS)))
+    return TASKS[name]
