@@ -44,8 +44,13 @@ class ScriptedExpert:
     """Plans once at construction from the twin's ground truth; `act` is called per step."""
 
     def __init__(self, twin: Twin, target: str, rng: np.random.Generator,
-                 start: FloatArray) -> None:
-        obj = twin.task.object(target)
+                 start: FloatArray, grasp: ObjectSpec | None = None) -> None:
+        """Plan from the twin's ground truth, starting at tool position `start` (3,) [m].
+
+        grasp: plan for this object spec's grasp region and width instead of the target's
+            own (placed at the target's pose) - how tests script a wrong-part grasp.
+        """
+        obj = grasp or twin.task.object(target)
         g = grasp_point(obj, twin.object_pose(target).pos)
         g += rng.uniform([-0.002, -0.002, -0.003], [0.002, 0.002, 0.003])
         g[2] = max(g[2], FINGER_CLEARANCE)

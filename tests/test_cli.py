@@ -1,0 +1,81 @@
+"""The command lines as a user runs them: real processes, real HDF5 files."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+
+BIN = Path(sys.executable).parent
+
+
+def _run(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    return subprocess.run([str(BIN / args[0]), *args[1:]], capture_output=True, text=True,
+                          timeout=600, cwd=cwd, env=env)
+
+
+def test_collect_check_info_round_trip(tmp_path: Path) -> None:
+    out = tmp_path / "demos"
+    proc = _run("robograsp", "collect", "--task", "pick_goods", "--episodes", "4", "--out",
+                str(out), "--seed", "7", "--json")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["task"] == "pick_goods" and summary["episodes"] == 4
+    assert summary["successes"] == 4
+    files = sorted(out.glob("*.hdf5"))
+    assert len(files) == 4
+    with h5py.File(files[0]) as f:
+        assert f.attrs["source"] == "expert" and f.attrs["task"] == "pick_goods"
+        assert len(f.attrs["prompt_box"]) == 6  # pick_goods is prompted
+        assert f["observations/grasp_box"][0, 5] == 1.0
+
+    check = _run("robograsp", "dataset", "check", str(out), "--json")
+    assert check.returncode == 0, check.stdout + check.stderr
+    info = json.loads(_run("robograsp", "dataset", "info", str(out), "--json").stdout)
+    assert info["episodes"] == 4
+    assert set(info["targets"]) == {"chocolate_bar", "biscuit_pack", "mnm_box", "tissue_pack"}
+
+
+def test_dataset_check_names_the_corrupt_file_and_leaves_the_rest(tmp_path: Path) -> None:
+    out = tmp_path / "demos"
+    assert _run("robograsp", "collect", "--task", "pick_big", "--episodes", "2", "--out",
+                str(out)).returncode == 0
+    good, bad = sorted(out.glob("*.hdf5"))
+    before = good.read_bytes()
+    bad.write_bytes(bad.read_bytes()[: bad.stat().st_size // 2])
+    check = _run("robograsp", "dataset", "check", str(out))
+    assert check.returncode == 1
+    assert bad.name in check.stdout and "1 good, 1 bad" in check.stdout
+    assert "Traceback" not in check.stdout + check.stderr
+    assert good.read_bytes() == before
+
+
+def test_bad_options_give_one_line_errors(tmp_path: Path) -> None:
+    proc = _run("robograsp", "collect", "--task", "pick_cup", "--target", "teapot",
+                "--episodes", "1", "--out", str(tmp_path))
+    assert proc.returncode == 2
+    assert "teapot" in proc.stderr and "grey_mug" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not list(tmp_path.iterdir()), "a rejected command must write nothing"
+
+
+def test_teleop_app_sim_rehearsal_records_checked_demos(tmp_path: Path) -> None:
+    proc = _run("teleop-app", "--sim", "--task", "pick_big", "--episodes", "1", "--out",
+                str(tmp_path / "rec"))
+    assert proc.returncode == 0, proc.stderr
+    assert "1 good, 0 bad" in proc.stdout
+    assert len(list((tmp_path / "rec").glob("*.hdf5"))) == 1
+
+
+def test_headless_opencv_imports_without_a_display() -> None:
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    code = "import cv2; b = cv2.getBuildInformation(); print(b[b.index('GUI'):].split()[1])"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=env, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "NONE", "the GUI build of OpenCV won: reinstall the headless one"
