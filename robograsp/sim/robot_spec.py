@@ -128,9 +128,9 @@ def _count(model: mujoco.MjModel, obj_type: mujoco.mjtObj) -> int:
     }[obj_type]
 
 
-def _require(data: dict[str, Any], key: str, where: str) -> Any:
-    if key not in data:
-        raise RobotSpecError(f"{where}: missing field {key!r}")
+def _require(data: dict[str, Any], key: str, where: str, prefix: str = "") -> Any:
+    if not isinstance(data, dict) or key not in data:
+        raise RobotSpecError(f"{where}: missing field {prefix + key!r}")
     return data[key]
 
 
@@ -150,26 +150,26 @@ def parse_robot_spec(data: dict[str, Any], source: Path) -> RobotSpec:
     if not isinstance(data, dict):
         raise RobotSpecError(f"{where}: expected a mapping at the top level")
     g = _require(data, "gripper", where)
-    pads = tuple(str(p) for p in _require(g, "pads", where))
+    pads = tuple(str(p) for p in _require(g, "pads", where, "gripper."))
     if len(pads) != 2:
         raise RobotSpecError(f"{where}: 'gripper.pads' must name exactly two geoms (left, right)")
     gripper = GripperSpec(
-        actuators=tuple(str(a) for a in _require(g, "actuators", where)),
-        ctrl_open=float(_require(g, "ctrl_open", where)),
-        ctrl_closed=float(_require(g, "ctrl_closed", where)),
-        joints=tuple(str(j) for j in _require(g, "joints", where)),
-        joint_open=float(_require(g, "joint_open", where)),
-        joint_closed=float(_require(g, "joint_closed", where)),
+        actuators=tuple(str(a) for a in _require(g, "actuators", where, "gripper.")),
+        ctrl_open=float(_require(g, "ctrl_open", where, "gripper.")),
+        ctrl_closed=float(_require(g, "ctrl_closed", where, "gripper.")),
+        joints=tuple(str(j) for j in _require(g, "joints", where, "gripper.")),
+        joint_open=float(_require(g, "joint_open", where, "gripper.")),
+        joint_closed=float(_require(g, "joint_closed", where, "gripper.")),
         pads=(pads[0], pads[1]),
-        max_opening=float(_require(g, "max_opening", where)),
+        max_opening=float(_require(g, "max_opening", where, "gripper.")),
     )
     wrist = None
     if data.get("wrist_camera"):
         w = data["wrist_camera"]
-        pos = _floats(_require(w, "pos", where), 3, "wrist_camera.pos", where)
-        xy = _floats(_require(w, "xyaxes", where), 6, "wrist_camera.xyaxes", where)
+        pos = _floats(_require(w, "pos", where, "wrist_camera."), 3, "wrist_camera.pos", where)
+        xy = _floats(_require(w, "xyaxes", where, "wrist_camera."), 6, "wrist_camera.xyaxes", where)
         wrist = WristCameraMount(
-            body=str(_require(w, "body", where)),
+            body=str(_require(w, "body", where, "wrist_camera.")),
             pos=(pos[0], pos[1], pos[2]),
             xyaxes=(xy[0], xy[1], xy[2], xy[3], xy[4], xy[5]),
             fovy=float(w.get("fovy", 70.0)),

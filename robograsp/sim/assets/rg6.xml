@@ -76,6 +76,7 @@
 
   <contact>
     <exclude body1="rg6_base" body2="rg6_shoulder"/>
+    <exclude body1="rg6_forearm" body2="rg6_wrist_2"/>
     <exclude body1="rg6_hand" body2="rg6_finger_left"/>
     <exclude body1="rg6_hand" body2="rg6_finger_right"/>
     <exclude body1="rg6_finger_left" body2="rg6_finger_right"/>
