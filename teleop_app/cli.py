@@ -1,52 +1,83 @@
-"""`teleop-app`: the data-collection app.
+"""`teleop-app`: the data-collection dashboard and headset bridge.
 
-The Viser dashboard and the WebXR bridge are not built yet (issue 3). Until then,
-`teleop-app --sim` rehearses the collection pipeline on the MuJoCo twin: it records a few
-scripted demonstrations through the same twin, IK controller and episode writer the
-dashboard will use, checks them, and prints where they are.
+    teleop-app --sim --task pick_cup              # rehearsal on the MuJoCo twin
+    teleop-app --sim --host 0.0.0.0 --token T     # headset on the LAN (token required)
+
+Parses into AppConfig and runs TeleopApp until Ctrl-C.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
 from robograsp.errors import RoboGraspError
+from robograsp.tasks.registry import TASKS
+from teleop_app.config import AppConfig
+from teleop_app.server.certs import DEFAULT_CERT_DIR
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="teleop-app", description=__doc__.splitlines()[0])
-    p.add_argument("--sim", action="store_true", help="use the MuJoCo twin as the robot")
-    p.add_argument("--task", default="pick_cup", choices=["pick_big", "pick_cup", "pick_goods"])
-    p.add_argument("--episodes", type=int, default=3, help="demos to record in the rehearsal")
+    p.add_argument("--sim", action="store_true", help="drive the MuJoCo twin (rehearsal)")
+    p.add_argument("--task", default="pick_cup", choices=list(TASKS))
+    p.add_argument("--target", default=None)
+    p.add_argument("--robot", default="rg6", help="built-in robot or robot spec YAML")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="interface to listen on (default loopback; otherwise a token is "
+                        "required and printed in the URLs)")
+    p.add_argument("--port", type=int, default=8080, help="dashboard port")
+    p.add_argument("--xr-port", type=int, default=8443, help="headset page / API port")
+    p.add_argument("--xr-http", action="store_true",
+                   help="serve the headset page over plain HTTP (localhost or adb reverse)")
+    p.add_argument("--token", default=None, help="access token (default: generated)")
     p.add_argument("--out", type=Path, default=Path("recordings"))
+    p.add_argument("--fps", type=float, default=10.0, help="camera/recording rate [Hz]")
+    p.add_argument("--control-hz", type=float, default=200.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cert-dir", type=Path, default=DEFAULT_CERT_DIR)
     return p
+
+
+def config_from_args(args: argparse.Namespace) -> AppConfig:
+    return AppConfig(sim=args.sim, task=args.task, target=args.target, robot=args.robot,
+                     host=args.host, port=args.port, xr_port=args.xr_port,
+                     xr_http=args.xr_http, token=args.token, out=args.out, fps=args.fps,
+                     control_hz=args.control_hz, seed=args.seed, cert_dir=args.cert_dir)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if not args.sim:
-        print("teleop-app: only --sim is available so far (real arm: see issue 7)",
-              file=sys.stderr)
+        print("teleop-app: only --sim is available so far; the real-arm path (zenoh) is "
+              "issue 7", file=sys.stderr)
         return 2
-    from robograsp.collect import CollectConfig, collect
-    from robograsp.data.check import check_dataset
+    from teleop_app.app import TeleopApp
 
     try:
-        print(f"teleop-app --sim: the dashboard is not built yet; recording {args.episodes} "
-              f"scripted {args.task} demos on the twin instead")
-        result = collect(CollectConfig(task=args.task, episodes=args.episodes, out=args.out))
-        report = check_dataset(args.out)
-    except RoboGraspError as exc:
+        app = TeleopApp(config_from_args(args))
+        app.start()
+    except (RoboGraspError, OSError) as exc:
         print(f"teleop-app: error: {exc}", file=sys.stderr)
         return 2
-    print(f"{result.successes}/{result.episodes} demos succeeded; saved:")
-    for path in result.paths:
-        print(f"  {path}")
-    print(f"dataset check of {args.out}: {len(report.good)} good, {len(report.bad)} bad")
-    return 0 if report.ok else 1
+    urls = app.urls()
+    print(f"RoboGrasp teleop ({'sim' if args.sim else 'real'}, task {args.task})")
+    print(f"  dashboard: {urls['dashboard']}")
+    print(f"  headset:   {urls['headset']}")
+    print(f"  recording to {args.out.resolve()}   (Ctrl-C to quit)", flush=True)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        stop.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,230 @@
+"""The teleop app: wires robot, cameras, headset, control loop, recorder and dashboard.
+
+    XR page ─ws─► XRServer ─► XRInput ─► ControlLoop (clutch ► safety ► IK) ─► Robot
+                                              ▲ gizmo / gripper (dashboard)
+    CameraRig snapshots ─► Recorder (writer thread) ─► recordings/*.hdf5
+                        └► Dashboard (3D twin, camera feeds, status)
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robograsp.collect import ACTION_LAYOUT
+from robograsp.control.ik import IKController
+from robograsp.data.meta import CameraInfo, EpisodeMeta
+from robograsp.errors import RoboGraspError
+from robograsp.sim.observe import Observation
+from robograsp.sim.robot_spec import load_robot_spec
+from robograsp.sim.scene import SceneConfig
+from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
+from teleop_app.cameras.sim import SimCameraRig
+from teleop_app.config import AppConfig
+from teleop_app.control.loop import ControlLoop, LoopConfig
+from teleop_app.recording.recorder import Recorder
+from teleop_app.robots.sim import SimRobot
+from teleop_app.security import AccessPolicy, is_loopback
+from teleop_app.server.certs import ensure_certificate
+from teleop_app.server.xr_server import XRServer, make_ssl_context
+from teleop_app.teleop.safety import SafetyConfig
+from teleop_app.teleop.xr_input import XRInput
+
+OUTCOMES = ("auto", "success", "failure")
+
+
+class TeleopApp:
+    def __init__(self, cfg: AppConfig) -> None:
+        self.cfg = cfg
+        spec = load_robot_spec(cfg.robot)
+        scene = SceneConfig(image_width=cfg.image_width, image_height=cfg.image_height)
+        self.robot = SimRobot(spec, cfg.task, cfg.target, cfg.seed, scene)
+        self.robot.connect()
+        self.rig = SimCameraRig(self.robot, cfg.fps)
+        self.ik = IKController(spec)
+        self.xr = XRInput(on_button=self._on_xr_button)
+        self.safety_config = SafetyConfig()
+        self.loop = ControlLoop(self.robot, self.ik, self.xr, self.safety_config,
+                                LoopConfig(rate_hz=cfg.control_hz))
+        self.recorder = Recorder(cfg.out, action=self._action)
+        self._monitors: tuple[SuccessMonitor, GraspMonitor] | None = None
+        self.rig.add_listener(self._score)
+        self.rig.add_listener(self.recorder.on_snapshot)
+        self.policy = AccessPolicy(cfg.host, cfg.token)
+        ssl_context = None
+        if not cfg.xr_http:
+            ssl_context = make_ssl_context(*ensure_certificate(cfg.cert_dir, cfg.host))
+        self.xr_server = XRServer(cfg.host, cfg.xr_port, self.policy, self.xr, self.status,
+                                  ssl_context)
+        self.message = ""
+        self._lock = threading.RLock()
+        self.dashboard: Any = None
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def start(self, dashboard: bool = True) -> None:
+        self.rig.start()
+        self.loop.start()
+        self.xr_server.start()
+        if dashboard:
+            from teleop_app.dashboard.dashboard import Dashboard
+
+            # viser has no authentication of its own: off loopback the dashboard stays on
+            # 127.0.0.1 (reach it through `ssh -L`); only the token-checked XR endpoint
+            # listens on --host.
+            host = self.cfg.host if is_loopback(self.cfg.host) else "127.0.0.1"
+            self.dashboard = Dashboard(self, host, self.cfg.port)
+
+    def stop(self) -> None:
+        if self.recorder.recording:
+            self.recorder.discard()
+        if self.dashboard is not None:
+            self.dashboard.stop()
+        self.xr_server.stop()
+        self.loop.stop()
+        self.rig.stop()
+        self.robot.disconnect()
+
+    # --- URLs ---------------------------------------------------------------------------
+    def urls(self) -> dict[str, str]:
+        suffix = self.policy.url_suffix()
+        host = self.cfg.host if self.cfg.host not in ("0.0.0.0", "::") else _lan_ip()
+        dash_host = self.cfg.host if is_loopback(self.cfg.host) else "127.0.0.1"
+        port = self.dashboard.port if self.dashboard is not None else self.cfg.port
+        return {"dashboard": f"http://{dash_host}:{port}/",
+                "headset": f"{self.xr_server.scheme}://{host}:{self.cfg.xr_port}/{suffix}"}
+
+    # --- recording ----------------------------------------------------------------------
+    def _action(self) -> np.ndarray:
+        return np.array([*self.loop.safety.commanded.pos, self.loop.gripper])
+
+    def _score(self, snapshot: Observation) -> None:
+        monitors = self._monitors
+        if monitors is None:
+            return
+        with self.robot.lock:
+            monitors[0].update()
+            monitors[1].update(self.loop.gripper)
+
+    def start_recording(self) -> Path:
+        with self._lock:
+            twin = self.robot.twin
+            task = twin.task
+            prompt = tuple(float(v) for v in twin.grasp_box(twin.target)) if task.prompted else None
+            meta = EpisodeMeta(
+                task=task.name, target=twin.target, robot=twin.robot.name, source="teleop",
+                fps=self.rig.fps, class_names=task.class_names, action_layout=ACTION_LAYOUT,
+                joint_names=twin.robot.arm_joints, object_names=twin.objects,
+                prompt_box=prompt, seed=self.cfg.seed,
+            )
+            cameras = {c: CameraInfo(c, twin.config.image_width, twin.config.image_height,
+                                     twin.intrinsics(c)) for c in twin.cameras}
+            with self.robot.lock:
+                self._monitors = (SuccessMonitor(twin, twin.target),
+                                  GraspMonitor(twin, twin.target))
+            path = self.recorder.start(meta, cameras)
+            self.message = "recording"
+            return path
+
+    def stop_and_save(self, outcome: str = "auto") -> Path | None:
+        with self._lock:
+            monitors, self._monitors = self._monitors, None
+            attempts = grasps = 0
+            auto_success = False
+            if monitors is not None:
+                monitors[1].close()
+                auto_success = monitors[0].success
+                attempts, grasps = monitors[1].attempts, monitors[1].successes
+            success = auto_success if outcome == "auto" else outcome == "success"
+            path = self.recorder.stop_and_save(
+                success, {"grasp_attempts": attempts, "grasp_successes": grasps})
+            if path is None:
+                self.message = self.recorder.error or "nothing to save"
+            else:
+                self.message = f"saved {path.name} ({'success' if success else 'failure'})"
+                self.reset_scene()
+            return path
+
+    def discard(self) -> None:
+        with self._lock:
+            self._monitors = None
+            if self.recorder.recording:
+                self.recorder.discard()
+                self.message = "episode discarded"
+                self.reset_scene()
+
+    def rerecord(self) -> Path:
+        self.discard()
+        return self.start_recording()
+
+    def toggle_recording(self) -> None:
+        try:
+            if self.recorder.recording:
+                self.stop_and_save()
+            else:
+                self.start_recording()
+        except RoboGraspError as exc:
+            self.message = f"error: {exc}"
+
+    def _on_xr_button(self, name: str) -> None:
+        if name == "a":
+            self.toggle_recording()
+        elif name == "b":
+            self.discard()
+
+    def reset_scene(self, task: str | None = None, target: str | None = None) -> None:
+        with self._lock:
+            if self.recorder.recording:
+                raise RoboGraspError("stop or discard the episode before resetting the scene")
+            self.robot.reset_scene(task, target)
+            self.loop.resync()
+
+    # --- status -------------------------------------------------------------------------
+    def status(self) -> dict[str, Any]:
+        state = self.robot.read_state()
+        loop = self.loop.status()
+        rec = self.recorder.status()
+        twin = self.robot.twin
+        return {
+            "ee_pos": [round(float(v), 5) for v in state.ee_pose.pos],
+            "target_pos": [round(float(v), 5) for v in loop.target.pos],
+            "gripper": round(max(0.0, state.gripper), 4),
+            "gripper_command": round(loop.gripper, 4),
+            "engaged": loop.engaged,
+            "source": loop.source,
+            "safety_state": loop.safety_state,
+            "pose_hz": round(self.xr.rate.rate(), 1),
+            "xr_clients": self.xr_server.clients,
+            "rejected_messages": self.xr_server.rejected,
+            "rejected_jumps": loop.rejected_jumps,
+            "loop_hz": round(loop.loop_hz, 1),
+            "ik_error_mm": round(loop.ik_error_mm, 3),
+            "latency_ms_p50": round(loop.latency_ms_p50, 3),
+            "latency_ms_p99": round(loop.latency_ms_p99, 3),
+            "recording": rec.recording,
+            "frames": rec.frames,
+            "dropped_frames": rec.dropped,
+            "episode_seconds": round(rec.seconds, 2),
+            "episodes_saved": len(self.recorder.saved),
+            "last_saved": str(rec.last_saved) if rec.last_saved else None,
+            "error": rec.error,
+            "message": self.message,
+            "task": twin.task.name,
+            "target": twin.target,
+            "realtime_factor": round(self.robot.realtime_factor, 3),
+            "time": time.time(),
+        }
+
+
+def _lan_ip() -> str:
+    import socket
+
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.connect(("10.255.255.255", 1))
+            return str(s.getsockname()[0])
+    except OSError:
+        return "127.0.0.1"

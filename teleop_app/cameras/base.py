@@ -1,0 +1,56 @@
+"""Camera rigs: what the dashboard shows and the recorder stores.
+
+A rig delivers *snapshots* at a fixed rate: one image per camera plus the robot state
+read at the same instant, in the episode schema's layout (robograsp.sim.observe.
+Observation). Listeners (the recorder, the dashboard) are called on the rig's thread with
+each new snapshot and must return quickly.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+from robograsp.geometry import FloatArray
+from robograsp.sim.observe import Observation
+
+SnapshotListener = Callable[[Observation], None]
+
+
+class CameraRig(abc.ABC):
+    kind: ClassVar[str]
+    registry: ClassVar[dict[str, type["CameraRig"]]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if getattr(cls, "kind", None):
+            CameraRig.registry[cls.kind] = cls
+
+    def __init__(self, fps: float) -> None:
+        self.fps = fps
+        self._listeners: list[SnapshotListener] = []
+
+    def add_listener(self, listener: SnapshotListener) -> None:
+        self._listeners.append(listener)
+
+    def _publish(self, snapshot: Observation) -> None:
+        for listener in self._listeners:
+            listener(snapshot)
+
+    @property
+    @abc.abstractmethod
+    def camera_names(self) -> tuple[str, ...]: ...
+
+    @abc.abstractmethod
+    def intrinsics(self, camera: str) -> FloatArray: ...
+
+    @abc.abstractmethod
+    def start(self) -> None: ...
+
+    @abc.abstractmethod
+    def stop(self) -> None: ...
+
+    @abc.abstractmethod
+    def latest(self) -> Observation | None:
+        """The newest snapshot, or None before the first one."""

@@ -1,0 +1,70 @@
+"""The twin's cameras as a rig: renders every camera of the SimRobot at `fps`."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from robograsp.geometry import FloatArray
+from robograsp.sim.observe import Observation, observe
+from robograsp.sim.twin import Twin
+from teleop_app.cameras.base import CameraRig
+from teleop_app.robots.sim import SimRobot
+
+
+class SimCameraRig(CameraRig):
+    kind = "sim"
+
+    def __init__(self, robot: SimRobot, fps: float = 10.0) -> None:
+        super().__init__(fps)
+        self.robot = robot
+        self._latest: Observation | None = None
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self.render_ms = 0.0
+
+    @property
+    def camera_names(self) -> tuple[str, ...]:
+        return self.robot.twin.cameras
+
+    def intrinsics(self, camera: str) -> FloatArray:
+        return self.robot.twin.intrinsics(camera)
+
+    def start(self) -> None:
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name="sim-cameras", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def latest(self) -> Observation | None:
+        return self._latest
+
+    def _run(self) -> None:
+        # The OpenGL context lives on this thread: every render, and closing a renderer
+        # of a twin the robot replaced, happens here.
+        period = 1.0 / self.fps
+        twin: Twin | None = None
+        next_time = time.monotonic()
+        while self._running.is_set():
+            t0 = time.monotonic()
+            with self.robot.lock:
+                if twin is not None and twin is not self.robot.twin:
+                    twin.close()
+                twin = self.robot.twin
+                snapshot = observe(twin, render=True)
+            self.render_ms = (time.monotonic() - t0) * 1000.0
+            self._latest = snapshot
+            self._publish(snapshot)
+            next_time += period
+            delay = next_time - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                next_time = time.monotonic()  # fell behind: skip, do not burst
+        if twin is not None:
+            twin.close()

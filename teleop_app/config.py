@@ -1,0 +1,52 @@
+"""The app's configuration: one dataclass, validated on construction, built by cli.py."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from robograsp.errors import ConfigError
+from robograsp.tasks.registry import get_task
+from teleop_app.server.certs import DEFAULT_CERT_DIR
+
+
+@dataclass(frozen=True)
+class AppConfig:
+    """Options of `teleop-app` (see `teleop-app --help`).
+
+    host: interface for the XR endpoint and the dashboard; off loopback a token is needed.
+    port: dashboard (Viser) port; xr_port: headset page, WebSocket and /api/status.
+    fps: camera and recording rate [Hz]; control_hz: control-loop rate [Hz].
+    """
+
+    sim: bool = True
+    task: str = "pick_cup"
+    target: str | None = None
+    robot: str = "rg6"
+    host: str = "127.0.0.1"
+    port: int = 8080
+    xr_port: int = 8443
+    xr_http: bool = False
+    token: str | None = None
+    out: Path = Path("recordings")
+    fps: float = 10.0
+    control_hz: float = 200.0
+    seed: int = 0
+    image_width: int = 320
+    image_height: int = 240
+    cert_dir: Path = DEFAULT_CERT_DIR
+
+    def __post_init__(self) -> None:
+        task = get_task(self.task)
+        if self.target is not None:
+            task.target(self.target)
+        for name in ("port", "xr_port"):
+            value = getattr(self, name)
+            if not 0 <= value <= 65535:
+                raise ConfigError(f"--{name.replace('_', '-')} must be 0..65535, got {value}")
+        if self.port == self.xr_port and self.port != 0:
+            raise ConfigError(f"--port and --xr-port must differ (both {self.port})")
+        if not 1.0 <= self.fps <= 60.0:
+            raise ConfigError(f"--fps must be 1..60 Hz, got {self.fps}")
+        if self.token is not None and len(self.token) < 12:
+            raise ConfigError("--token must be at least 12 characters")

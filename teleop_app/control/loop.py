@@ -1,0 +1,222 @@
+"""The control loop: newest teleop input -> clutch -> safety filter -> IK -> robot.
+
+Runs on its own thread at a fixed rate (default 200 Hz), decoupled from the pose stream:
+each tick uses only the newest pose, so a burst of messages never builds a backlog, and
+a silent stream is noticed by the watchdog within one tick of `stale_after`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from robograsp.control.ee_controller import TOP_DOWN
+from robograsp.control.ik import IKController
+from robograsp.errors import ConfigError, RoboGraspError
+from robograsp.geometry import FloatArray, Pose
+from teleop_app.robots.base import Robot
+from teleop_app.teleop.clutch import Calibration, Clutch
+from teleop_app.teleop.safety import SafetyConfig, SafetyFilter
+from teleop_app.teleop.xr_input import RateMeter, XRInput
+from teleop_app.teleop.xr_messages import SQUEEZE, TRIGGER
+
+PRESS = 0.5
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    rate_hz: float = 200.0
+    motion_scale: float = 1.0
+    follow_rotation: bool = False
+
+    def __post_init__(self) -> None:
+        if not 50.0 <= self.rate_hz <= 1000.0:
+            raise ConfigError(f"control rate must be 50..1000 Hz, got {self.rate_hz}")
+
+
+@dataclass(frozen=True)
+class LoopStatus:
+    """A consistent snapshot for the dashboard and /api/status."""
+
+    target: Pose
+    gripper: float
+    engaged: bool
+    source: str
+    safety_state: str
+    loop_hz: float
+    ik_error_mm: float
+    latency_ms_p50: float
+    latency_ms_p99: float
+    rejected_jumps: int
+
+
+class ControlLoop:
+    """Owns the commanded target; sources propose, the safety filter disposes."""
+
+    def __init__(self, robot: Robot, ik: IKController, xr: XRInput, safety: SafetyConfig,
+                 config: LoopConfig | None = None) -> None:
+        self.robot = robot
+        self.ik = ik
+        self.xr = xr
+        self.config = config or LoopConfig()
+        self.calibration = Calibration.default()
+        self.clutch = Clutch(self.config.motion_scale, self.config.follow_rotation)
+        state = robot.read_state()
+        ik.reset(state.q)
+        start = Pose.make(state.ee_pose.pos, TOP_DOWN)
+        self.safety = SafetyFilter(safety, start)
+        self.gripper = 0.0
+        self.source = "none"
+        self.allow_engage = True  # cleared by the app while e.g. the arm is missing
+        self._lock = threading.Lock()
+        self._gizmo_target: Pose | None = None
+        self._gizmo_gripper: float | None = None
+        self._last_frame_used: float | None = None
+        self._latencies: list[float] = []
+        self._rate = RateMeter()
+        self._running = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.ticks = 0
+        self.ik_error = 0.0
+        self.jitter_ms: list[float] = []
+
+    # --- inputs from the dashboard ------------------------------------------------------
+    def set_gizmo_target(self, position: FloatArray) -> None:
+        with self._lock:
+            self._gizmo_target = Pose.make(position, TOP_DOWN)
+
+    def set_gripper(self, value: float) -> None:
+        with self._lock:
+            self._gizmo_gripper = float(np.clip(value, 0.0, 1.0))
+
+    def calibrate_from_head(self) -> bool:
+        latest = self.xr.latest()
+        if latest is None or latest.frame.head is None:
+            return False
+        self.calibration = Calibration.from_head(latest.frame.head.quat)
+        self.clutch.release()
+        return True
+
+    def resync(self) -> None:
+        """Re-seed IK and the safety filter from the arm (after a scene reset)."""
+        with self._lock:
+            state = self.robot.read_state()
+            self.ik.reset(state.q)
+            self.safety.reset(Pose.make(state.ee_pose.pos, TOP_DOWN))
+            self.clutch.release()
+            self._gizmo_target = None
+            self.gripper = 0.0
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def start(self) -> None:
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def _run(self) -> None:
+        dt = 1.0 / self.config.rate_hz
+        next_tick = time.monotonic()
+        while self._running.is_set():
+            now = time.monotonic()
+            self.jitter_ms.append((now - next_tick) * 1000.0)
+            if len(self.jitter_ms) > 2000:
+                del self.jitter_ms[:1000]
+            try:
+                self.tick(dt, now)
+            except RoboGraspError:
+                self.safety.hold("error")
+            next_tick += dt
+            delay = next_tick - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                next_tick = time.monotonic()
+
+    # --- one tick -----------------------------------------------------------------------
+    def _xr_desired(self, now: float) -> tuple[Pose | None, float | None, float, float | None]:
+        """From the headset: desired target, gripper, the pose's age [s], and the arrival
+        time of the pose if this is the first tick to use it (for the latency figure)."""
+        received = self.xr.latest()
+        controller = received.frame.controllers.get(self.xr.hand) if received else None
+        if received is None or controller is None:
+            self.clutch.release()
+            return None, None, 0.0, None
+        age = now - received.received
+        if age > self.safety.config.stale_after:
+            if self.clutch.engaged:
+                self.clutch.release()  # re-engaging re-anchors: no jump when it resumes
+            return None, None, age, None
+        hand_pos = self.calibration.vector(controller.pose.pos)
+        hand_rot = self.calibration.rotation_matrix(controller.pose.quat)
+        squeezed = controller.button(SQUEEZE) > PRESS
+        if squeezed and not self.clutch.engaged and self.allow_engage:
+            self.clutch.engage(hand_pos, hand_rot, self.safety.commanded)
+            self._gizmo_target = None  # the headset takes over; the gizmo follows
+        elif not squeezed and self.clutch.engaged:
+            self.clutch.release()
+        if not self.clutch.engaged:
+            return None, None, age, None
+        fresh = received.received if self._last_frame_used != received.received else None
+        self._last_frame_used = received.received
+        return self.clutch.target(hand_pos, hand_rot), controller.button(TRIGGER), age, fresh
+
+    def tick(self, dt: float, now: float | None = None) -> None:
+        """One control period: choose the desired target, filter it, solve IK, command."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            desired, gripper, age, fresh = self._xr_desired(now)
+            source = "xr" if desired is not None else "none"
+            if desired is None and self._gizmo_target is not None and self.allow_engage:
+                desired, age, source = self._gizmo_step_towards(self._gizmo_target), 0.0, "gizmo"
+            if not self.allow_engage:
+                self.clutch.release()
+                desired = None
+            if gripper is None:
+                gripper = self._gizmo_gripper if self._gizmo_gripper is not None else self.gripper
+            commanded = self.safety.step(desired, dt, age)
+            if source == "gizmo" and self._gizmo_target is not None and np.linalg.norm(
+                    self._gizmo_target.pos - commanded.pos) < 1e-4:
+                self._gizmo_target = None  # reached: hold here
+            self.gripper = float(gripper)
+            self.source = source
+            q = self.ik.step(commanded, dt)
+            self.robot.command(q, self.gripper)
+            if fresh is not None:
+                self._latencies.append(time.monotonic() - fresh)
+                if len(self._latencies) > 2000:
+                    del self._latencies[:1000]
+            self.ik_error = self.ik.position_error(commanded)
+            self.ticks += 1
+        self._rate.tick(now)
+
+    def _gizmo_step_towards(self, target: Pose) -> Pose:
+        # A dragged gizmo may be far from the arm, legitimately; feed the filter a point
+        # on the way so the jump rejection (meant for stream glitches) does not fire.
+        delta = target.pos - self.safety.commanded.pos
+        limit = 0.5 * self.safety.config.jump_threshold
+        dist = float(np.linalg.norm(delta))
+        if dist <= limit:
+            return target
+        return Pose.make(self.safety.commanded.pos + delta * (limit / dist), TOP_DOWN)
+
+    def status(self) -> LoopStatus:
+        with self._lock:
+            lat = np.array(self._latencies[-500:]) * 1000.0 if self._latencies else np.zeros(1)
+            return LoopStatus(
+                target=self.safety.commanded, gripper=self.gripper,
+                engaged=self.clutch.engaged, source=self.source,
+                safety_state=self.safety.stats.state, loop_hz=self._rate.rate(),
+                ik_error_mm=self.ik_error * 1000.0,
+                latency_ms_p50=float(np.percentile(lat, 50)),
+                latency_ms_p99=float(np.percentile(lat, 99)),
+                rejected_jumps=self.safety.stats.rejected_jumps,
+            )

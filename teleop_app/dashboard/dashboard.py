@@ -1,0 +1,184 @@
+"""The Viser dashboard: the twin in 3D, camera feeds, teleop status and recording panel.
+
+A single update thread refreshes the 3D twin at `SCENE_HZ`, the camera images when a new
+snapshot arrives, and the status text at `STATUS_HZ`. GUI callbacks only call into the
+app; they never touch the robot or the disk themselves.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+import viser
+
+from robograsp.errors import RoboGraspError
+from robograsp.tasks.registry import TASKS
+from teleop_app.dashboard.overlay import draw_boxes
+from teleop_app.dashboard.scene_view import TwinSceneView, add_workspace_box
+
+if TYPE_CHECKING:
+    from teleop_app.app import TeleopApp
+
+SCENE_HZ = 30.0
+STATUS_HZ = 5.0
+
+
+class Dashboard:
+    def __init__(self, app: "TeleopApp", host: str, port: int) -> None:
+        self.app = app
+        self.server = viser.ViserServer(host=host, port=port, label="RoboGrasp teleop",
+                                        verbose=False)
+        self.port = self.server.get_port()
+        self.server.scene.set_up_direction("+z")
+        self.server.scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1,
+                                   position=(0.3, 0.0, -0.021))
+        cfg = app.safety_config
+        add_workspace_box(self.server, cfg.workspace_min, cfg.workspace_max)
+        self._twin = app.robot.twin
+        self.view = TwinSceneView(self.server, self._twin.model)
+        self._dragging = False
+        self._build_gui()
+        self._last_snapshot_time = -1.0
+        self.scene_updates = 0
+        self._running = threading.Event()
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name="dashboard", daemon=True)
+        self._thread.start()
+
+    # --- GUI ----------------------------------------------------------------------------
+    def _build_gui(self) -> None:
+        gui, app = self.server.gui, self.app
+        twin = app.robot.twin
+        self.gizmo = self.server.scene.add_transform_controls(
+            "/target", scale=0.12, disable_rotations=True,
+            position=tuple(app.loop.safety.commanded.pos))
+        self.gizmo.on_drag_start(lambda _: setattr(self, "_dragging", True))
+        self.gizmo.on_drag_end(lambda _: setattr(self, "_dragging", False))
+        self.gizmo.on_update(lambda _: app.loop.set_gizmo_target(np.array(self.gizmo.position)))
+
+        with gui.add_folder("Cameras"):
+            blank = np.zeros((twin.config.image_height, twin.config.image_width, 3), np.uint8)
+            self.images = {c: gui.add_image(blank, label=c, format="jpeg", jpeg_quality=80)
+                           for c in twin.cameras}
+        with gui.add_folder("Task"):
+            self.task_dd = gui.add_dropdown("Task", list(TASKS), initial_value=twin.task.name)
+            self.target_dd = gui.add_dropdown("Target", list(twin.task.target_names),
+                                              initial_value=twin.target)
+            reset = gui.add_button("Reset scene", icon="refresh")
+            self.task_dd.on_update(lambda _: self._on_task())
+            self.target_dd.on_update(lambda _: self._guard(
+                lambda: app.reset_scene(self.task_dd.value, self.target_dd.value)))
+            reset.on_click(lambda _: self._guard(app.reset_scene))
+        with gui.add_folder("Teleop"):
+            self.status_md = gui.add_markdown("starting…")
+            self.gripper = gui.add_slider("Gripper", min=0.0, max=1.0, step=0.01,
+                                          initial_value=0.0)
+            self.gripper.on_update(lambda _: app.loop.set_gripper(self.gripper.value))
+            calibrate = gui.add_button("Calibrate headset (face forward)")
+            calibrate.on_click(lambda _: self._note(
+                "headset calibrated" if app.loop.calibrate_from_head()
+                else "no headset pose yet"))
+        with gui.add_folder("Recording"):
+            self.rec_md = gui.add_markdown("idle")
+            self.outcome = gui.add_dropdown("Outcome", ["auto", "success", "failure"],
+                                            initial_value="auto",
+                                            hint="auto: the twin's success check")
+            self.start_btn = gui.add_button("Start recording", color="red", icon="player-record")
+            self.stop_btn = gui.add_button("Stop + Save", icon="device-floppy")
+            self.discard_btn = gui.add_button("Discard", icon="trash")
+            self.rerecord_btn = gui.add_button("Re-record", icon="refresh")
+            self.start_btn.on_click(lambda _: self._guard(app.start_recording))
+            self.stop_btn.on_click(lambda _: self._guard(
+                lambda: app.stop_and_save(self.outcome.value)))
+            self.discard_btn.on_click(lambda _: self._guard(app.discard))
+            self.rerecord_btn.on_click(lambda _: self._guard(app.rerecord))
+            self.saved_md = gui.add_markdown("no episodes saved yet")
+
+    def _note(self, text: str) -> None:
+        self.app.message = text
+
+    def _guard(self, action: "callable[[], object]") -> None:  # type: ignore[valid-type]
+        try:
+            action()
+        except RoboGraspError as exc:
+            self.app.message = f"error: {exc}"
+
+    def _on_task(self) -> None:
+        task = TASKS[self.task_dd.value]
+        self.target_dd.options = list(task.target_names)
+        self.target_dd.value = task.target_names[0]
+        self._guard(lambda: self.app.reset_scene(task.name, task.target_names[0]))
+
+    # --- updates ------------------------------------------------------------------------
+    def _run(self) -> None:
+        period = 1.0 / SCENE_HZ
+        status_every = max(1, int(SCENE_HZ / STATUS_HZ))
+        i = 0
+        while self._running.is_set():
+            t0 = time.monotonic()
+            try:
+                self._update_scene()
+                self._update_images()
+                if i % status_every == 0:
+                    self._update_status()
+            except Exception as exc:  # noqa: BLE001 - a display glitch must not kill the UI
+                self.app.message = f"dashboard: {exc}"
+            i += 1
+            time.sleep(max(0.0, period - (time.monotonic() - t0)))
+
+    def _update_scene(self) -> None:
+        robot = self.app.robot
+        with robot.lock:
+            if robot.twin is not self._twin:  # task or target changed: new model
+                self._twin = robot.twin
+                self.view.remove()
+                self.view = TwinSceneView(self.server, self._twin.model)
+            self.view.update(self._twin.data)
+        if not self._dragging:
+            target = self.app.loop.safety.commanded.pos
+            if np.linalg.norm(np.array(self.gizmo.position) - target) > 1e-4:
+                self.gizmo.position = tuple(float(v) for v in target)
+        self.scene_updates += 1
+
+    def _update_images(self) -> None:
+        snapshot = self.app.rig.latest()
+        if snapshot is None or snapshot.timestamp == self._last_snapshot_time:
+            return
+        self._last_snapshot_time = snapshot.timestamp
+        names = self.app.robot.twin.task.class_names
+        for camera, handle in self.images.items():
+            image = snapshot.images.get(camera)
+            if image is None:
+                continue
+            if camera == "front":
+                image = draw_boxes(image, snapshot.object_boxes, names,
+                                   highlight=int(snapshot.grasp_box[0]))
+            handle.image = image
+
+    def _update_status(self) -> None:
+        s = self.app.status()
+        clutch = "ENGAGED" if s["engaged"] else "released"
+        self.status_md.content = (
+            f"**Clutch** {clutch} · source `{s['source']}` · safety `{s['safety_state']}`  \n"
+            f"**Pose stream** {s['pose_hz']:.0f} Hz · headsets {s['xr_clients']} · "
+            f"rejected {s['rejected_messages']} msgs, {s['rejected_jumps']} jumps  \n"
+            f"**Loop** {s['loop_hz']:.0f} Hz · IK error {s['ik_error_mm']:.2f} mm · "
+            f"latency p50 {s['latency_ms_p50']:.2f} ms  \n"
+            f"**EE** ({', '.join(f'{v:.3f}' for v in s['ee_pos'])}) m · gripper "
+            f"{s['gripper']:.2f}")
+        state = "● REC" if s["recording"] else "idle"
+        self.rec_md.content = (
+            f"**{state}** {s['episode_seconds']:.1f} s · {s['frames']} frames · "
+            f"{s['dropped_frames']} dropped  \n{s['message']}")
+        saved = self.app.recorder.saved[-8:]
+        if saved:
+            self.saved_md.content = f"**Saved ({s['episodes_saved']})**  \n" + "  \n".join(
+                f"`{p.name}`" for p in reversed(saved))
+
+    def stop(self) -> None:
+        self._running.clear()
+        self._thread.join(timeout=2.0)
+        self.server.stop()

@@ -1,0 +1,32 @@
+"""Grasp boxes drawn on camera images (the dashboard feed and the docs' figures)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+HIGHLIGHT = (255, 60, 60)
+OTHER = (80, 200, 255)
+
+
+def draw_boxes(image: np.ndarray, boxes: np.ndarray, class_names: Sequence[str],
+               highlight: int | None = None) -> np.ndarray:
+    """A copy of `image` (H, W, 3 RGB) with each box (K, 6) with confidence > 0 drawn;
+    the box of class `highlight` is drawn thick and labelled."""
+    out = np.ascontiguousarray(image).copy()
+    h, w = out.shape[:2]
+    for box in np.atleast_2d(boxes):
+        cls, cx, cy, bw, bh, conf = (float(v) for v in box)
+        if conf <= 0:
+            continue
+        x0, y0 = int((cx - bw / 2) * w), int((cy - bh / 2) * h)
+        x1, y1 = int((cx + bw / 2) * w), int((cy + bh / 2) * h)
+        is_target = highlight is not None and int(cls) == highlight
+        colour = HIGHLIGHT if is_target else OTHER
+        cv2.rectangle(out, (x0, y0), (x1, y1), colour, 2 if is_target else 1)
+        if is_target and 0 <= int(cls) < len(class_names):
+            cv2.putText(out, class_names[int(cls)], (x0, max(10, y0 - 4)),
+                        cv2.FONT_HERSHEY_SIMPLEX, 0.35, colour, 1, cv2.LINE_AA)
+    return out

@@ -1,0 +1,87 @@
+"""The robot interface the app drives: joint targets in, joint state out.
+
+One base class for every arm; implementations register by name (`sim` is the MuJoCo twin,
+`zenoh` the hardware bus of issue 7) and `make_robot` picks one from config. A robot takes
+*joint* targets: IK runs in the app, against the robot spec, the same for every arm.
+"""
+
+from __future__ import annotations
+
+import abc
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar, TypeVar
+
+from robograsp.errors import RoboGraspError
+from robograsp.geometry import FloatArray, Pose
+from robograsp.sim.robot_spec import RobotSpec
+
+
+class DeviceNotConnectedError(RoboGraspError):
+    """A robot or camera was used before connect() or after disconnect()."""
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """What an arm reports. q: (N,) joint positions [rad]; gripper: closure 0 open..1 closed;
+    ee_pose: tool pose in the base frame; stamp: time.monotonic() of the reading [s]."""
+
+    q: FloatArray
+    gripper: float
+    ee_pose: Pose
+    stamp: float
+    faults: tuple[str, ...] = ()
+
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def requires_connection(method: F) -> F:
+    @functools.wraps(method)
+    def wrapper(self: "Robot", *args: Any, **kwargs: Any) -> Any:
+        if not self.is_connected:
+            raise DeviceNotConnectedError(
+                f"{type(self).__name__}.{method.__name__}: robot is not connected")
+        return method(self, *args, **kwargs)
+    return wrapper  # type: ignore[return-value]
+
+
+class Robot(abc.ABC):
+    """An arm with a parallel gripper. Use as a context manager or connect()/disconnect()."""
+
+    kind: ClassVar[str]
+    registry: ClassVar[dict[str, type["Robot"]]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if getattr(cls, "kind", None):
+            Robot.registry[cls.kind] = cls
+
+    def __init__(self, spec: RobotSpec) -> None:
+        self.spec = spec
+
+    @property
+    @abc.abstractmethod
+    def is_connected(self) -> bool: ...
+
+    @abc.abstractmethod
+    def connect(self) -> None: ...
+
+    @abc.abstractmethod
+    def disconnect(self) -> None: ...
+
+    @abc.abstractmethod
+    def read_state(self) -> RobotState:
+        """The newest state; never blocks on the arm."""
+
+    @abc.abstractmethod
+    def command(self, q: FloatArray, gripper: float) -> None:
+        """Set joint-position targets (N,) [rad] and the gripper command in [0, 1]."""
+
+    def __enter__(self) -> "Robot":
+        self.connect()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.disconnect()

@@ -1,0 +1,147 @@
+"""The headset endpoint: the WebXR page, its pose WebSocket and the status API.
+
+Served by aiohttp on its own thread and event loop:
+    GET /             web/index.html (the WebXR page) and its static files
+    GET /ws           WebSocket: XR frames in (robograsp xr_messages), status out at 5 Hz
+    GET /api/status   JSON status of the app
+HTTPS with a self-signed certificate by default (WebXR needs a secure context); plain
+HTTP with --xr-http (for localhost or `adb reverse`). Off loopback every path needs the
+token; requests without it get 401, a WebSocket without it is refused before upgrade.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import ssl
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from aiohttp import WSMsgType, web
+
+from teleop_app.security import AccessPolicy
+from teleop_app.teleop.xr_input import XRInput
+from teleop_app.teleop.xr_messages import MAX_MESSAGE_BYTES, XRMessageError, parse_xr_frame
+
+WEB_DIR = Path(__file__).resolve().parents[2] / "web"
+# Static assets (the page's JS and CSS) carry no state and no control, so they are served
+# without the token; the page, the WebSocket and the API are not.
+PUBLIC_PREFIX = "/static/"
+
+StatusProvider = Callable[[], dict[str, Any]]
+
+
+class XRServer:
+    def __init__(self, host: str, port: int, policy: AccessPolicy, xr: XRInput,
+                 status: StatusProvider, ssl_context: ssl.SSLContext | None,
+                 web_dir: Path = WEB_DIR) -> None:
+        self.host, self.port = host, port
+        self.policy = policy
+        self.xr = xr
+        self.status = status
+        self.ssl_context = ssl_context
+        self.web_dir = web_dir
+        self.rejected = 0
+        self.clients = 0
+        self.last_reject_reason = ""
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._runner: web.AppRunner | None = None
+        self._thread: threading.Thread | None = None
+        self._started = threading.Event()
+        self._error: BaseException | None = None
+
+    # --- HTTP ---------------------------------------------------------------------------
+    @web.middleware
+    async def _auth(self, request: web.Request, handler: Any) -> web.StreamResponse:
+        public = request.path.startswith(PUBLIC_PREFIX)
+        if not public and not self.policy.allows(request.query, request.headers):
+            return web.json_response({"error": "missing or wrong token"}, status=401)
+        response: web.StreamResponse = await handler(request)
+        return response
+
+    async def _index(self, request: web.Request) -> web.StreamResponse:
+        return web.FileResponse(self.web_dir / "index.html",
+                                headers={"Cache-Control": "no-store"})
+
+    async def _status(self, request: web.Request) -> web.Response:
+        return web.json_response(self.status())
+
+    async def _ws(self, request: web.Request) -> web.WebSocketResponse:
+        ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE_BYTES * 4, heartbeat=5.0)
+        await ws.prepare(request)
+        self.clients += 1
+        sender = asyncio.ensure_future(self._send_status(ws))
+        try:
+            async for msg in ws:
+                if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY):
+                    try:
+                        self.xr.push(parse_xr_frame(msg.data))
+                    except XRMessageError as exc:
+                        self.rejected += 1
+                        self.last_reject_reason = str(exc)
+                elif msg.type == WSMsgType.ERROR:
+                    break
+        finally:
+            sender.cancel()
+            self.clients -= 1
+        return ws
+
+    async def _send_status(self, ws: web.WebSocketResponse) -> None:
+        while not ws.closed:
+            try:
+                await ws.send_str(json.dumps({"type": "status", **self.status()}))
+            except (ConnectionError, RuntimeError):
+                return
+            await asyncio.sleep(0.2)
+
+    def _app(self) -> web.Application:
+        app = web.Application(middlewares=[self._auth], client_max_size=MAX_MESSAGE_BYTES * 4)
+        app.router.add_get("/", self._index)
+        app.router.add_get("/ws", self._ws)
+        app.router.add_get("/api/status", self._status)
+        app.router.add_static("/static/", self.web_dir, show_index=False)
+        return app
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._serve, name="xr-server", daemon=True)
+        self._thread.start()
+        self._started.wait(timeout=10.0)
+        if self._error is not None:
+            raise self._error
+
+    def _serve(self) -> None:
+        loop = asyncio.new_event_loop()
+        self._loop = loop
+        asyncio.set_event_loop(loop)
+        try:
+            self._runner = web.AppRunner(self._app(), access_log=None)
+            loop.run_until_complete(self._runner.setup())
+            site = web.TCPSite(self._runner, self.host, self.port, ssl_context=self.ssl_context)
+            loop.run_until_complete(site.start())
+        except BaseException as exc:  # noqa: BLE001 - reported to start()
+            self._error = exc
+            self._started.set()
+            return
+        self._started.set()
+        loop.run_forever()
+        loop.run_until_complete(self._runner.cleanup())
+        loop.close()
+
+    def stop(self) -> None:
+        if self._loop is not None:
+            self._loop.call_soon_threadsafe(self._loop.stop)
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    @property
+    def scheme(self) -> str:
+        return "https" if self.ssl_context else "http"
+
+
+def make_ssl_context(cert: Path, key: Path) -> ssl.SSLContext:
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    ctx.load_cert_chain(cert, key)
+    return ctx

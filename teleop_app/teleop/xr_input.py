@@ -1,0 +1,81 @@
+"""The headset as a teleop source: newest XR frame in, clutch/gripper/button events out.
+
+Frames arrive on the XR server's thread; the control loop reads only the newest (no
+backlog). Button edges (A, B) are detected on arrival so a press shorter than a control
+tick is never lost.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from teleop_app.teleop.xr_messages import BUTTON_A, BUTTON_B, XRFrame
+
+PRESS = 0.5
+
+
+@dataclass(frozen=True)
+class ReceivedFrame:
+    frame: XRFrame
+    received: float  # time.monotonic() on arrival [s]
+
+
+class RateMeter:
+    """Events per second over a sliding window."""
+
+    def __init__(self, window: float = 1.0) -> None:
+        self.window = window
+        self._times: deque[float] = deque()
+
+    def tick(self, now: float) -> None:
+        self._times.append(now)
+        self._trim(now)
+
+    def _trim(self, now: float) -> None:
+        while self._times and now - self._times[0] > self.window:
+            self._times.popleft()
+
+    def rate(self, now: float | None = None) -> float:
+        self._trim(time.monotonic() if now is None else now)
+        return len(self._times) / self.window
+
+
+class XRInput:
+    """Holds the newest frame of the controlling hand and dispatches button events.
+
+    hand: which controller drives the arm ("right" by default).
+    on_button: called with "a" or "b" on a press (rising edge), on the server thread.
+    """
+
+    def __init__(self, hand: str = "right",
+                 on_button: Callable[[str], None] | None = None) -> None:
+        self.hand = hand
+        self.on_button = on_button
+        self._lock = threading.Lock()
+        self._latest: ReceivedFrame | None = None
+        self._pressed = {BUTTON_A: False, BUTTON_B: False}
+        self.rate = RateMeter()
+        self.frames = 0
+
+    def push(self, frame: XRFrame, received: float | None = None) -> None:
+        now = time.monotonic() if received is None else received
+        with self._lock:
+            self._latest = ReceivedFrame(frame, now)
+            self.frames += 1
+        self.rate.tick(now)
+        controller = frame.controllers.get(self.hand)
+        if controller is None:
+            return
+        for index, name in ((BUTTON_A, "a"), (BUTTON_B, "b")):
+            pressed = controller.button(index) > PRESS
+            if pressed and not self._pressed[index] and self.on_button is not None:
+                self.on_button(name)
+            self._pressed[index] = pressed
+
+    def latest(self) -> ReceivedFrame | None:
+        with self._lock:
+            return self._latest

@@ -1,0 +1,96 @@
+// RoboGrasp headset page: streams head and controller poses, buttons and axes every XR
+// frame to the app over a WebSocket (message format: teleop_app/teleop/xr_messages.py).
+// Plain JS, no build step.
+(() => {
+  "use strict";
+  const params = new URLSearchParams(location.search);
+  const token = params.get("token");
+  const wsUrl = (location.protocol === "https:" ? "wss://" : "ws://") + location.host +
+    "/ws" + (token ? "?token=" + encodeURIComponent(token) : "");
+  const button = document.getElementById("enter-vr");
+  const statusEl = document.getElementById("status");
+  const supportEl = document.getElementById("support");
+  let ws = null;
+  let appStatus = {};
+  let seq = 0;
+  let framesSent = 0;
+
+  function connect() {
+    ws = new WebSocket(wsUrl);
+    ws.onopen = () => { statusEl.textContent = "connected"; };
+    ws.onmessage = (ev) => {
+      try { appStatus = JSON.parse(ev.data); } catch (e) { return; }
+      statusEl.textContent =
+        `connected  engaged=${appStatus.engaged}  recording=${appStatus.recording}\n` +
+        `ee=${(appStatus.ee_pos || []).map((v) => v.toFixed(3)).join(", ")}  ` +
+        `frames sent=${framesSent}  saved=${appStatus.episodes_saved}`;
+    };
+    ws.onclose = () => { statusEl.textContent = "disconnected; retrying"; setTimeout(connect, 1000); };
+  }
+  connect();
+
+  function poseOf(transform) {
+    const p = transform.position, q = transform.orientation;
+    return { p: [p.x, p.y, p.z], q: [q.x, q.y, q.z, q.w] };
+  }
+
+  function send(msg) {
+    if (ws && ws.readyState === WebSocket.OPEN && ws.bufferedAmount < 65536) {
+      ws.send(JSON.stringify(msg));
+      framesSent++;
+    }
+  }
+
+  async function enterVR() {
+    const session = await navigator.xr.requestSession("immersive-vr",
+      { optionalFeatures: ["local-floor"] });
+    const canvas = document.createElement("canvas");
+    const gl = canvas.getContext("webgl2", { xrCompatible: true });
+    session.updateRenderState({ baseLayer: new XRWebGLLayer(session, gl) });
+    let space;
+    try { space = await session.requestReferenceSpace("local-floor"); }
+    catch (e) { space = await session.requestReferenceSpace("local"); }
+    button.textContent = "In VR";
+    session.addEventListener("end", () => { button.textContent = "Enter VR"; });
+
+    const onFrame = (t, frame) => {
+      session.requestAnimationFrame(onFrame);
+      const msg = { v: 1, type: "xr_frame", seq: seq++, t: t, controllers: {} };
+      const viewer = frame.getViewerPose(space);
+      if (viewer) msg.head = poseOf(viewer.transform);
+      for (const source of session.inputSources) {
+        if (!source.gripSpace || (source.handedness !== "left" && source.handedness !== "right")) continue;
+        const pose = frame.getPose(source.gripSpace, space);
+        if (!pose) continue;
+        const gp = source.gamepad;
+        msg.controllers[source.handedness] = Object.assign(poseOf(pose.transform), {
+          buttons: gp ? Array.from(gp.buttons, (b) => b.value) : [],
+          axes: gp ? Array.from(gp.axes, (a) => Math.max(-1, Math.min(1, a))) : [],
+        });
+      }
+      send(msg);
+      // The view is a status colour: the operator looks at the robot, not at the page.
+      const layer = session.renderState.baseLayer;
+      gl.bindFramebuffer(gl.FRAMEBUFFER, layer.framebuffer);
+      if (appStatus.recording) gl.clearColor(0.45, 0.05, 0.05, 1);
+      else if (appStatus.engaged) gl.clearColor(0.05, 0.35, 0.1, 1);
+      else gl.clearColor(0.15, 0.15, 0.15, 1);
+      gl.clear(gl.COLOR_BUFFER_BIT);
+    };
+    session.requestAnimationFrame(onFrame);
+  }
+
+  button.addEventListener("click", () => {
+    enterVR().catch((e) => { supportEl.textContent = "Could not enter VR: " + e; });
+  });
+  if (navigator.xr) {
+    navigator.xr.isSessionSupported("immersive-vr").then((ok) => {
+      supportEl.textContent = ok ? "WebXR immersive-vr is available." :
+        "This browser has no immersive-vr: open this page in the Quest browser.";
+      button.disabled = !ok;
+    });
+  } else {
+    supportEl.textContent = window.isSecureContext ? "No WebXR in this browser." :
+      "Not a secure context: use the https:// URL (or --xr-http with adb reverse).";
+  }
+})();
