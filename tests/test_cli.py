@@ -64,12 +64,41 @@ def test_bad_options_give_one_line_errors(tmp_path: Path) -> None:
     assert not list(tmp_path.iterdir()), "a rejected command must write nothing"
 
 
-def test_teleop_app_sim_rehearsal_records_checked_demos(tmp_path: Path) -> None:
-    proc = _run("teleop-app", "--sim", "--task", "pick_big", "--episodes", "1", "--out",
-                str(tmp_path / "rec"))
-    assert proc.returncode == 0, proc.stderr
-    assert "1 good, 0 bad" in proc.stdout
-    assert len(list((tmp_path / "rec").glob("*.hdf5"))) == 1
+def test_teleop_app_sim_prints_urls_serves_status_and_quits_on_sigterm(tmp_path: Path) -> None:
+    import signal
+    import socket
+    import time
+    import urllib.request
+
+    ports = []
+    for _ in range(2):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    proc = subprocess.Popen(
+        [str(BIN / "teleop-app"), "--sim", "--task", "pick_goods", "--port", str(ports[0]),
+         "--xr-port", str(ports[1]), "--xr-http", "--out", str(tmp_path / "rec"),
+         "--cert-dir", str(tmp_path / "certs")],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        lines = []
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            lines.append(line)
+            if "recording to" in line:
+                break
+        text = "".join(lines)
+        assert f"http://127.0.0.1:{ports[0]}/" in text and f":{ports[1]}/" in text, text
+        with urllib.request.urlopen(f"http://127.0.0.1:{ports[1]}/api/status") as r:
+            status = json.loads(r.read())
+        assert status["task"] == "pick_goods" and not status["recording"]
+        with urllib.request.urlopen(f"http://127.0.0.1:{ports[0]}/") as r:
+            assert r.status == 200  # the dashboard
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
 
 
 def test_headless_opencv_imports_without_a_display() -> None:

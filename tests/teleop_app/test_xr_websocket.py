@@ -1,0 +1,202 @@
+"""The headset path end to end without a browser: a real WebSocket client streams XR
+frames into the real server, the control loop drives the twin, /api/status reports."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from pathlib import Path
+
+import aiohttp
+import numpy as np
+import pytest
+
+from robograsp.data.check import check_dataset
+from teleop_app.app import TeleopApp
+from tests.teleop_app.conftest import start_app
+
+RATE = 90.0  # Quest frame rate [Hz]
+
+
+def xr_frame(seq: int, pos: list[float], squeeze: float = 0.0, trigger: float = 0.0,
+             a: float = 0.0, b: float = 0.0) -> str:
+    return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": seq / RATE,
+                       "head": {"p": [0.0, 1.6, 0.0], "q": [0, 0, 0, 1]},
+                       "controllers": {"right": {"p": pos, "q": [0, 0, 0, 1],
+                                                 "buttons": [trigger, squeeze, 0, 0, a, b],
+                                                 "axes": [0, 0, 0, 0]}}})
+
+
+class Headset:
+    """A scripted headset: a path of controller positions streamed at RATE."""
+
+    def __init__(self, ws: aiohttp.ClientWebSocketResponse) -> None:
+        self.ws = ws
+        self.seq = 0
+
+    async def hold(self, pos: list[float], seconds: float, **buttons: float) -> None:
+        for _ in range(int(seconds * RATE)):
+            await self.send(pos, **buttons)
+
+    async def move(self, start: list[float], end: list[float], seconds: float,
+                   **buttons: float) -> None:
+        n = int(seconds * RATE)
+        for k in range(1, n + 1):
+            p = np.asarray(start) + (np.asarray(end) - np.asarray(start)) * k / n
+            await self.send(list(p), **buttons)
+
+    async def send(self, pos: list[float], **buttons: float) -> None:
+        await self.ws.send_str(xr_frame(self.seq, pos, **buttons))
+        self.seq += 1
+        await asyncio.sleep(1.0 / RATE)
+
+
+async def _status(session: aiohttp.ClientSession, base: str) -> dict:
+    async with session.get(f"{base}/api/status") as r:
+        return await r.json()
+
+
+def _base(app: TeleopApp) -> str:
+    return f"http://127.0.0.1:{app.cfg.xr_port}"
+
+
+def test_clutched_motion_moves_the_twin_and_release_holds(app: TeleopApp) -> None:
+    async def scenario() -> None:
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(f"{_base(app)}/ws") as ws:
+                hs = Headset(ws)
+                p0 = [0.1, 1.2, -0.3]
+                await hs.hold(p0, 0.3)
+                s0 = await _status(session, _base(app))
+                assert not s0["engaged"] and s0["xr_clients"] == 1
+                # XR: -z forward, +x right, +y up  ->  base: +x, -y, +z
+                p1 = [0.1 - 0.06, 1.2 + 0.05, -0.3 - 0.10]
+                await hs.hold(p0, 0.2, squeeze=1.0)
+                await hs.move(p0, p1, 1.0, squeeze=1.0)
+                await hs.hold(p1, 1.0, squeeze=1.0)
+                s1 = await _status(session, _base(app))
+                assert s1["engaged"]
+                moved = np.subtract(s1["ee_pos"], s0["ee_pos"])
+                np.testing.assert_allclose(moved, [0.10, 0.06, 0.05], atol=0.01)
+                assert s1["pose_hz"] > 40
+                # Released: the hand wanders, the arm holds.
+                await hs.hold(p1, 0.2)
+                s2 = await _status(session, _base(app))
+                await hs.move(p1, p0, 0.6)
+                await hs.hold(p0, 0.3)
+                s3 = await _status(session, _base(app))
+                assert not s3["engaged"]
+                np.testing.assert_allclose(s3["ee_pos"], s2["ee_pos"], atol=0.002)
+    asyncio.run(scenario())
+
+
+def test_silent_stream_disengages_within_the_watchdog(app: TeleopApp) -> None:
+    async def scenario() -> None:
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(f"{_base(app)}/ws") as ws:
+                hs = Headset(ws)
+                p0 = [0.0, 1.2, -0.3]
+                await hs.hold(p0, 0.3, squeeze=1.0)
+                assert (await _status(session, _base(app)))["engaged"]
+                await hs.move(p0, [0.0, 1.2, -0.35], 0.2, squeeze=1.0)
+                await asyncio.sleep(0.3)  # the headset freezes, grip still "held"
+                s = await _status(session, _base(app))
+                assert not s["engaged"]
+                await asyncio.sleep(0.3)
+                s_later = await _status(session, _base(app))
+                np.testing.assert_allclose(s_later["ee_pos"], s["ee_pos"], atol=0.002)
+    asyncio.run(scenario())
+
+
+def test_malformed_messages_are_counted_and_never_move_the_arm(app: TeleopApp) -> None:
+    async def scenario() -> None:
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(f"{_base(app)}/ws") as ws:
+                hs = Headset(ws)
+                await hs.hold([0.0, 1.2, -0.3], 0.3, squeeze=1.0)
+                before = await _status(session, _base(app))
+                bad = ["nope", json.dumps({"v": 1, "type": "xr_frame", "controllers": {
+                    "right": {"p": [float("nan"), 0, 0], "q": [0, 0, 0, 1]}}}),
+                    xr_frame(0, [50.0, 1.2, -0.3], squeeze=1.0), "{" * 20000]
+                for raw in bad:
+                    await ws.send_str(raw)
+                await asyncio.sleep(0.3)
+                after = await _status(session, _base(app))
+                assert after["rejected_messages"] - before["rejected_messages"] == len(bad)
+                np.testing.assert_allclose(after["ee_pos"], before["ee_pos"], atol=0.002)
+    asyncio.run(scenario())
+
+
+def test_buttons_record_save_and_discard(app: TeleopApp) -> None:
+    async def scenario() -> None:
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(f"{_base(app)}/ws") as ws:
+                hs = Headset(ws)
+                p = [0.0, 1.2, -0.3]
+                await hs.hold(p, 0.1)
+                await hs.hold(p, 0.1, a=1.0)   # A: start
+                await hs.hold(p, 1.0)
+                assert (await _status(session, _base(app)))["recording"]
+                await hs.hold(p, 0.1, a=1.0)   # A: stop and save
+                await hs.hold(p, 0.3)
+                s = await _status(session, _base(app))
+                assert not s["recording"] and s["episodes_saved"] == 1
+                await hs.hold(p, 0.1, a=1.0)   # A: start another
+                await hs.hold(p, 0.5)
+                await hs.hold(p, 0.1, b=1.0)   # B: discard it
+                await hs.hold(p, 0.3)
+                s = await _status(session, _base(app))
+                assert not s["recording"] and s["episodes_saved"] == 1
+    asyncio.run(scenario())
+    report = check_dataset(app.cfg.out)
+    assert report.ok and len(report.good) == 1 and not report.partial
+
+
+def test_token_is_required_when_set(tmp_path: Path) -> None:
+    token = "correct-horse-battery"
+    app = start_app(tmp_path, token=token)
+    base = _base(app)
+
+    async def scenario() -> None:
+        async with aiohttp.ClientSession() as session:
+            for url in (f"{base}/api/status", f"{base}/api/status?token=wrong", f"{base}/"):
+                async with session.get(url) as r:
+                    assert r.status == 401, url
+            async with session.get(f"{base}/api/status",
+                                   headers={"Authorization": f"Bearer {token}"}) as r:
+                assert r.status == 200
+            async with session.get(f"{base}/api/status?token={token}") as r:
+                assert r.status == 200
+            with pytest.raises(aiohttp.WSServerHandshakeError) as err:
+                await session.ws_connect(f"{base}/ws?token=wrong")
+            assert err.value.status == 401
+            async with session.ws_connect(f"{base}/ws?token={token}") as ws:
+                await ws.send_str(xr_frame(0, [0, 1.2, -0.3]))
+                await asyncio.sleep(0.2)
+            async with session.get(f"{base}/static/xr.js") as r:
+                assert r.status == 200  # static code is public: no state, no control
+    try:
+        asyncio.run(scenario())
+        assert app.xr.frames == 1
+    finally:
+        app.stop()
+
+
+def test_https_by_default_with_a_generated_certificate(tmp_path: Path) -> None:
+    app = start_app(tmp_path, xr_http=False)
+    try:
+        assert (tmp_path / "certs" / "cert.pem").is_file()
+        assert app.urls()["headset"].startswith("https://")
+
+        async def scenario() -> int:
+            async with aiohttp.ClientSession() as session:
+                async with session.get(f"https://127.0.0.1:{app.cfg.xr_port}/api/status",
+                                       ssl=False) as r:
+                    return r.status
+        assert asyncio.run(scenario()) == 200
+    finally:
+        app.stop()
+    # The certificate is reused, not regenerated, on the next start.
+    before = (tmp_path / "certs" / "cert.pem").read_bytes()
+    start_app(tmp_path, xr_http=False).stop()
+    assert (tmp_path / "certs" / "cert.pem").read_bytes() == before
