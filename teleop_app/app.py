@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from pathlib import Path
@@ -35,6 +36,7 @@ from teleop_app.teleop.safety import SafetyConfig
 from teleop_app.teleop.xr_input import XRInput
 
 OUTCOMES = ("auto", "success", "failure")
+SWITCH_INTERVAL = 0.0005  # [s]
 
 
 class TeleopApp:
@@ -66,6 +68,9 @@ class TeleopApp:
 
     # --- lifecycle ----------------------------------------------------------------------
     def start(self, dashboard: bool = True) -> None:
+        # Physics, control, cameras, recorder and servers share one GIL; the default 5 ms
+        # switch interval would add up to 5 ms of latency per hand-off to the control loop.
+        sys.setswitchinterval(SWITCH_INTERVAL)
         self.rig.start()
         self.loop.start()
         self.xr_server.start()

@@ -27,6 +27,7 @@ class SceneConfig:
     image_width / image_height: camera resolution [px].
     front_eye / front_target: front camera position and look-at point [m, base frame].
     front_fovy: vertical field of view [deg].
+    msaa_samples: offscreen multisampling; 0 renders in ~4 ms a frame on CPU Mesa, 4 in ~9 ms.
     """
 
     physics_hz: float = 500.0
@@ -35,6 +36,7 @@ class SceneConfig:
     front_eye: tuple[float, float, float] = (1.0, 0.0, 0.62)
     front_target: tuple[float, float, float] = (0.45, 0.0, 0.0)
     front_fovy: float = 48.0
+    msaa_samples: int = 0
 
     def __post_init__(self) -> None:
         from robograsp.errors import ConfigError
@@ -65,6 +67,7 @@ def build_scene(robot: RobotSpec, task: TaskSpec, target: str | None, placement:
     spec.option.timestep = 1.0 / config.physics_hz
     spec.visual.global_.offwidth = max(config.image_width, 640)
     spec.visual.global_.offheight = max(config.image_height, 480)
+    spec.visual.quality.offsamples = config.msaa_samples
     spec.visual.headlight.ambient = [0.25, 0.25, 0.25]
     world = spec.worldbody
 

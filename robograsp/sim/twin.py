@@ -8,6 +8,8 @@ a simulator has, for the tasks' scoring and the scripted experts.
 
 from __future__ import annotations
 
+import copy
+
 import mujoco
 import numpy as np
 
@@ -66,6 +68,23 @@ class Twin:
         mujoco.mj_forward(self.model, self.data)
         self.step(0.2)  # let objects settle onto the table before anything is recorded
         self.data.time = 0.0
+
+    def view(self) -> "Twin":
+        """A copy sharing the model, with its own MjData and renderer.
+
+        Threads that render or score (the app's camera rig) work on a view refreshed with
+        `copy_state_from`, so the physics thread is blocked only for the copy (microseconds),
+        never for a render.
+        """
+        other = copy.copy(self)
+        other.data = mujoco.MjData(self.model)
+        other._renderer = None
+        other.copy_state_from(self)
+        return other
+
+    def copy_state_from(self, other: "Twin") -> None:
+        """Overwrite this twin's state with another's (same model)."""
+        mujoco.mj_copyData(self.data, self.model, other.data)
 
     def close(self) -> None:
         if self._renderer is not None:

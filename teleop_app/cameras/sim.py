@@ -48,15 +48,20 @@ class SimCameraRig(CameraRig):
         # The OpenGL context lives on this thread: every render, and closing a renderer
         # of a twin the robot replaced, happens here.
         period = 1.0 / self.fps
-        twin: Twin | None = None
+        source: Twin | None = None
+        view: Twin | None = None
         next_time = time.monotonic()
         while self._running.is_set():
             t0 = time.monotonic()
-            with self.robot.lock:
-                if twin is not None and twin is not self.robot.twin:
-                    twin.close()
-                twin = self.robot.twin
-                snapshot = observe(twin, render=True)
+            with self.robot.lock:  # held only to copy the state
+                if view is None or source is not self.robot.twin:
+                    if view is not None:
+                        view.close()
+                    source = self.robot.twin
+                    view = source.view()
+                else:
+                    view.copy_state_from(source)
+            snapshot = observe(view, render=True)
             self.render_ms = (time.monotonic() - t0) * 1000.0
             self._latest = snapshot
             self._publish(snapshot)
@@ -66,5 +71,5 @@ class SimCameraRig(CameraRig):
                 time.sleep(delay)
             else:
                 next_time = time.monotonic()  # fell behind: skip, do not burst
-        if twin is not None:
-            twin.close()
+        if view is not None:
+            view.close()

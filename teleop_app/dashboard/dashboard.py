@@ -17,6 +17,7 @@ import viser
 from robograsp.errors import RoboGraspError
 from robograsp.tasks.registry import TASKS
 from teleop_app.dashboard.overlay import draw_boxes
+from teleop_app.dashboard.replay import EpisodePlayer
 from teleop_app.dashboard.scene_view import TwinSceneView, add_workspace_box
 
 if TYPE_CHECKING:
@@ -96,6 +97,10 @@ class Dashboard:
             self.discard_btn.on_click(lambda _: self._guard(app.discard))
             self.rerecord_btn.on_click(lambda _: self._guard(app.rerecord))
             self.saved_md = gui.add_markdown("no episodes saved yet")
+            self.replay_dd = gui.add_dropdown("Episode", ["(none)"], initial_value="(none)")
+            self.replay_btn = gui.add_button("Replay", icon="player-play")
+            self.replay_btn.on_click(lambda _: self._toggle_replay())
+        self.player: EpisodePlayer | None = None
 
     def _note(self, text: str) -> None:
         self.app.message = text
@@ -105,6 +110,33 @@ class Dashboard:
             action()
         except RoboGraspError as exc:
             self.app.message = f"error: {exc}"
+
+    def _toggle_replay(self) -> None:
+        if self.player is not None and self.player.playing:
+            self.player.stop()
+            return
+        saved = {p.name: p for p in self.app.recorder.saved}
+        path = saved.get(self.replay_dd.value)
+        if path is None:
+            self.app.message = "pick a saved episode to replay"
+            return
+        self.player = EpisodePlayer(path, self.app.robot.twin, self._show_replay)
+        self.player.start()
+        self.app.message = f"replaying {path.name}"
+
+    def _show_replay(self, images: dict[str, np.ndarray], data: object, t: int, n: int) -> None:
+        for camera, handle in self.images.items():
+            if camera in images:
+                handle.image = images[camera]
+        if data is not None:
+            self.view.update(data)  # type: ignore[arg-type]
+        self.replay_btn.label = f"Stop replay ({t + 1}/{n})"
+        if t + 1 == n:
+            self.replay_btn.label = "Replay"
+
+    @property
+    def replaying(self) -> bool:
+        return self.player is not None and self.player.playing
 
     def _on_task(self) -> None:
         task = TASKS[self.task_dd.value]
@@ -120,8 +152,9 @@ class Dashboard:
         while self._running.is_set():
             t0 = time.monotonic()
             try:
-                self._update_scene()
-                self._update_images()
+                if not self.replaying:
+                    self._update_scene()
+                    self._update_images()
                 if i % status_every == 0:
                     self._update_status()
             except Exception as exc:  # noqa: BLE001 - a display glitch must not kill the UI
@@ -174,11 +207,17 @@ class Dashboard:
             f"**{state}** {s['episode_seconds']:.1f} s · {s['frames']} frames · "
             f"{s['dropped_frames']} dropped  \n{s['message']}")
         saved = self.app.recorder.saved[-8:]
+        names = [p.name for p in reversed(self.app.recorder.saved)]
+        if names and list(self.replay_dd.options) != names:
+            self.replay_dd.options = names
+            self.replay_dd.value = names[0]
         if saved:
             self.saved_md.content = f"**Saved ({s['episodes_saved']})**  \n" + "  \n".join(
                 f"`{p.name}`" for p in reversed(saved))
 
     def stop(self) -> None:
+        if self.player is not None:
+            self.player.stop()
         self._running.clear()
         self._thread.join(timeout=2.0)
         self.server.stop()
