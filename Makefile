@@ -11,9 +11,11 @@ ifeq ($(DISPLAY),)
 export MUJOCO_GL ?= egl
 endif
 
+NODE_STAMP := tests/browser/node_modules/.installed
+
 .PHONY: install sim test bench clean
 
-install: $(STAMP)
+install: $(STAMP) $(NODE_STAMP)
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -23,8 +25,13 @@ $(STAMP): pyproject.toml Makefile
 	# so remove the GUI build and reinstall the headless files last.
 	$(PY) -m pip uninstall -y -q opencv-python || true
 	$(PY) -m pip install -q --force-reinstall --no-deps opencv-python-headless
-	$(PY) -c "import cv2, mujoco, mink, h5py, torch, viser, zenoh, pyrealsense2, ultralytics"
+	$(PY) -c "import cv2, mujoco, mink, h5py, torch, viser, zenoh, pyrealsense2, ultralytics, aiohttp"
 	touch $(STAMP)
+
+# The WebXR emulator (IWER) for the headset-page browser tests; skipped without npm.
+$(NODE_STAMP): tests/browser/package.json tests/browser/package-lock.json
+	if command -v npm >/dev/null; then npm ci --prefix tests/browser --no-audit --no-fund \
+	  && touch $(NODE_STAMP); else echo "npm not found: browser tests will be skipped"; fi
 
 sim: install
 	$(VENV)/bin/teleop-app --sim
@@ -34,6 +41,7 @@ test: install
 
 bench: install
 	$(PY) -m benchmarks.run
+	$(PY) -m benchmarks.teleop
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -56,9 +56,7 @@ class Dashboard:
         self.gizmo = self.server.scene.add_transform_controls(
             "/target", scale=0.12, disable_rotations=True,
             position=tuple(app.loop.safety.commanded.pos))
-        self.gizmo.on_drag_start(lambda _: setattr(self, "_dragging", True))
-        self.gizmo.on_drag_end(lambda _: setattr(self, "_dragging", False))
-        self.gizmo.on_update(lambda _: app.loop.set_gizmo_target(np.array(self.gizmo.position)))
+        self.gizmo.on_update(self._on_gizmo)
 
         with gui.add_folder("Cameras"):
             blank = np.zeros((twin.config.image_height, twin.config.image_width, 3), np.uint8)
@@ -101,6 +99,11 @@ class Dashboard:
             self.replay_btn = gui.add_button("Replay", icon="player-play")
             self.replay_btn.on_click(lambda _: self._toggle_replay())
         self.player: EpisodePlayer | None = None
+
+    def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
+        # While dragging, the gizmo is the operator's; otherwise it follows the target.
+        self._dragging = event.phase != "end"
+        self.app.loop.set_gizmo_target(np.array(self.gizmo.position))
 
     def _note(self, text: str) -> None:
         self.app.message = text
@@ -202,6 +205,9 @@ class Dashboard:
             f"latency p50 {s['latency_ms_p50']:.2f} ms  \n"
             f"**EE** ({', '.join(f'{v:.3f}' for v in s['ee_pos'])}) m · gripper "
             f"{s['gripper']:.2f}")
+        self.start_btn.disabled = s["recording"]
+        for button in (self.stop_btn, self.discard_btn):
+            button.disabled = not s["recording"]
         state = "● REC" if s["recording"] else "idle"
         self.rec_md.content = (
             f"**{state}** {s['episode_seconds']:.1f} s · {s['frames']} frames · "

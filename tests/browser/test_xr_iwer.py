@@ -1,0 +1,169 @@
+"""The headset page in headless Chromium with an emulated Quest 3 (IWER), end to end.
+
+IWER replaces Chromium's own navigator.xr (forceInstall) before the page's scripts run;
+the test then clicks "Enter VR" like an operator, drives the right controller from
+Python, and reads the arm's response back through GET /api/status. The checks compare
+displacements, never absolute positions: the grip pose carries a fixed offset from the
+controller position, and the clutch maps hand displacement to target displacement.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+
+from teleop_app.teleop.clutch import XR_TO_BASE
+
+pytestmark = pytest.mark.slow
+
+# Runs after IWER's UMD build (which defines window.IWER), before the page's xr.js.
+INSTALL_IWER = """
+(() => {
+  const device = new IWER.XRDevice(IWER.metaQuest3);
+  device.installRuntime({ forceInstall: true });
+  window.__xrDevice = device;
+  // Move the right controller by (dx, dy, dz) metres in the XR reference space, in
+  // small linear steps over `ms` milliseconds (a hand moving, not a teleport).
+  window.__moveRight = (dx, dy, dz, ms) => new Promise((resolve) => {
+    const c = device.controllers.right;
+    const p0 = [c.position.x, c.position.y, c.position.z];
+    const t0 = performance.now();
+    const step = () => {
+      const a = Math.min(1, (performance.now() - t0) / ms);
+      c.position.set(p0[0] + a * dx, p0[1] + a * dy, p0[2] + a * dz);
+      if (a < 1) setTimeout(step, 10); else resolve([c.position.x, c.position.y, c.position.z]);
+    };
+    step();
+  });
+})();
+"""
+
+EE_TOL = 0.01       # [m] tracking tolerance while engaged
+HOLD_TOL = 0.002    # [m] the arm must not drift while the clutch is released
+
+
+def _ee(s: dict[str, Any]) -> np.ndarray:
+    return np.asarray(s["ee_pos"], dtype=float)
+
+
+def _xr_to_base(d_xr: np.ndarray) -> np.ndarray:
+    return XR_TO_BASE @ d_xr
+
+
+@pytest.fixture
+def headset(teleop_app: Any, browser: Any, iwer_js: str) -> Any:
+    """The headset page, in VR, streaming poses; yields the Playwright page."""
+    context = browser.new_context()
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.add_init_script(script=iwer_js + "\n;" + INSTALL_IWER)
+    page.goto(teleop_app.headset_url)
+    assert page.evaluate("window.isSecureContext"), "localhost over http must be secure"
+    enter = page.locator("#enter-vr")
+    enter.wait_for(state="visible")
+    page.wait_for_function("!document.getElementById('enter-vr').disabled", timeout=10_000)
+    enter.click()
+    page.wait_for_function("document.getElementById('enter-vr').textContent === 'In VR'",
+                           timeout=10_000)
+    teleop_app.wait_for(lambda s: s["xr_clients"] >= 1 and s["pose_hz"] > 20, timeout=15.0,
+                        what="the headset to connect and stream at > 20 Hz")
+    try:
+        yield page
+    finally:
+        context.close()
+        assert not errors, f"errors on the headset page: {errors}"
+
+
+def _settle(app: Any, timeout: float = 5.0, still: float = 5e-4, span: float = 0.3
+            ) -> dict[str, Any]:
+    """Wait until the end effector has moved less than `still` over `span` seconds."""
+    deadline = time.monotonic() + timeout
+    window: list[tuple[float, np.ndarray, dict[str, Any]]] = []
+    while True:
+        s = app.status()
+        now = time.monotonic()
+        window.append((now, _ee(s), s))
+        window = [w for w in window if now - w[0] <= span]
+        if now - window[0][0] >= 0.8 * span:
+            pts = np.array([w[1] for w in window])
+            if float(np.ptp(pts, axis=0).max()) < still:
+                return s
+        if now > deadline:
+            return s
+        time.sleep(0.03)
+
+
+def _move(page: Any, d_xr: tuple[float, float, float], ms: int) -> None:
+    page.evaluate("([dx, dy, dz, ms]) => window.__moveRight(dx, dy, dz, ms)", [*d_xr, ms])
+
+
+def _button(page: Any, name: str, value: float) -> None:
+    page.evaluate("([n, v]) => window.__xrDevice.controllers.right.updateButtonValue(n, v)",
+                  [name, value])
+
+
+def test_clutch_moves_arm_by_controller_displacement(teleop_app: Any, headset: Any) -> None:
+    page, app = headset, teleop_app
+    s = app.status()
+    assert not s["engaged"] and s["rejected_messages"] == 0, s
+
+    _button(page, "squeeze", 1.0)
+    app.wait_for(lambda s: s["engaged"] and s["source"] == "xr", timeout=5.0,
+                 what="the clutch to engage on squeeze")
+    start = _ee(_settle(app))
+
+    # A path in the XR frame: forward (-z), left (-x), up (+y); ~2 s in small steps.
+    path = [(0.0, 0.0, -0.10), (-0.08, 0.0, 0.0), (0.0, 0.05, 0.0)]
+    for leg in path:
+        _move(page, leg, 700)
+        assert app.status()["engaged"], "the clutch let go while the grip was held"
+    expected = _xr_to_base(np.sum(np.array(path), axis=0))
+    np.testing.assert_allclose(expected, [0.10, 0.08, 0.05], atol=1e-12)  # the mapping
+
+    s = app.wait_for(lambda s: np.linalg.norm(_ee(s) - start - expected) < EE_TOL, timeout=5.0,
+                     what=f"the end effector to move by {expected} m")
+    s = _settle(app)
+    moved = _ee(s) - start
+    assert np.linalg.norm(moved - expected) < EE_TOL, (moved, expected, s)
+    assert s["engaged"] and s["source"] == "xr", s
+    assert s["rejected_jumps"] == 0 and s["rejected_messages"] == 0, s
+
+    # Released: the arm holds wherever the hand goes.
+    _button(page, "squeeze", 0.0)
+    app.wait_for(lambda s: not s["engaged"], timeout=5.0, what="the clutch to release")
+    held = _ee(_settle(app))
+    _move(page, (0.06, -0.05, 0.08), 700)
+    _move(page, (-0.02, 0.03, -0.04), 500)
+    time.sleep(0.5)
+    s = app.status()
+    assert not s["engaged"], s
+    drift = float(np.linalg.norm(_ee(s) - held))
+    assert drift < HOLD_TOL, f"the arm drifted {drift * 1000:.2f} mm while released: {s}"
+
+    # Re-engaging re-anchors at the new hand position: no jump.
+    _button(page, "squeeze", 1.0)
+    app.wait_for(lambda s: s["engaged"], timeout=5.0, what="the clutch to re-engage")
+    time.sleep(0.3)
+    s = app.status()
+    assert np.linalg.norm(_ee(s) - held) < HOLD_TOL, ("re-engaging moved the arm", s)
+
+
+def test_trigger_closes_gripper(teleop_app: Any, headset: Any) -> None:
+    page, app = headset, teleop_app
+    s0 = app.status()
+    assert s0["gripper_command"] == 0.0, s0
+    # The trigger drives the gripper while the clutch is engaged (the loop reads the
+    # headset's gripper value only then).
+    _button(page, "squeeze", 1.0)
+    app.wait_for(lambda s: s["engaged"], timeout=5.0, what="the clutch to engage")
+    _button(page, "trigger", 1.0)
+    s = app.wait_for(lambda s: s["gripper_command"] > 0.99, timeout=5.0,
+                     what="gripper_command to follow the trigger")
+    assert s["gripper_command"] == pytest.approx(1.0, abs=0.01)
+    s = app.wait_for(lambda s: s["gripper"] > s0["gripper"] + 0.3, timeout=5.0,
+                     what="the gripper to close")
+    assert s["gripper"] > s0["gripper"] + 0.3, s
