@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import socket
 import sys
 import threading
 import time
@@ -29,7 +30,8 @@ from teleop_app.config import AppConfig
 from teleop_app.control.loop import ControlLoop, LoopConfig
 from teleop_app.recording.recorder import Recorder
 from teleop_app.robots.sim import SimRobot
-from teleop_app.security import AccessPolicy, is_loopback
+from teleop_app.security import AccessPolicy
+from teleop_app.server.dashboard_proxy import DashboardProxy
 from teleop_app.server.certs import ensure_certificate
 from teleop_app.server.xr_server import XRServer, make_ssl_context
 from teleop_app.teleop.safety import SafetyConfig
@@ -65,6 +67,7 @@ class TeleopApp:
         self.message = ""
         self._lock = threading.RLock()
         self.dashboard: Any = None
+        self.proxy: DashboardProxy | None = None
 
     # --- lifecycle ----------------------------------------------------------------------
     def start(self, dashboard: bool = True) -> None:
@@ -77,15 +80,21 @@ class TeleopApp:
         if dashboard:
             from teleop_app.dashboard.dashboard import Dashboard
 
-            # viser has no authentication of its own: off loopback the dashboard stays on
-            # 127.0.0.1 (reach it through `ssh -L`); only the token-checked XR endpoint
-            # listens on --host.
-            host = self.cfg.host if is_loopback(self.cfg.host) else "127.0.0.1"
-            self.dashboard = Dashboard(self, host, self.cfg.port)
+            if self.policy.required:
+                # viser has no authentication: it listens on an internal loopback port
+                # behind a token-checking proxy that owns --host:--port.
+                self.dashboard = Dashboard(self, "127.0.0.1", _free_port())
+                self.proxy = DashboardProxy(self.cfg.host, self.cfg.port, self.dashboard.port,
+                                            self.policy)
+                self.proxy.start()
+            else:
+                self.dashboard = Dashboard(self, self.cfg.host, self.cfg.port)
 
     def stop(self) -> None:
         if self.recorder.recording:
             self.recorder.discard()
+        if self.proxy is not None:
+            self.proxy.stop()
         if self.dashboard is not None:
             self.dashboard.stop()
         self.xr_server.stop()
@@ -96,10 +105,11 @@ class TeleopApp:
     # --- URLs ---------------------------------------------------------------------------
     def urls(self) -> dict[str, str]:
         suffix = self.policy.url_suffix()
-        host = self.cfg.host if self.cfg.host not in ("0.0.0.0", "::") else _lan_ip()
-        dash_host = self.cfg.host if is_loopback(self.cfg.host) else "127.0.0.1"
-        port = self.dashboard.port if self.dashboard is not None else self.cfg.port
-        return {"dashboard": f"http://{dash_host}:{port}/",
+        host = self.cfg.host if self.cfg.host not in ("0.0.0.0", "::", "") else _lan_ip()
+        port = self.cfg.port
+        if self.dashboard is not None and self.proxy is None:
+            port = self.dashboard.port  # viser moves to the next port when one is taken
+        return {"dashboard": f"http://{host}:{port}/{suffix}",
                 "headset": f"{self.xr_server.scheme}://{host}:{self.cfg.xr_port}/{suffix}"}
 
     # --- recording ----------------------------------------------------------------------
@@ -224,9 +234,13 @@ class TeleopApp:
         }
 
 
-def _lan_ip() -> str:
-    import socket
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
+
+def _lan_ip() -> str:
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.connect(("10.255.255.255", 1))

@@ -14,6 +14,7 @@ import secrets
 from collections.abc import Mapping
 
 TOKEN_BYTES = 24
+COOKIE = "robograsp_token"
 
 
 def is_loopback(host: str) -> bool:
@@ -51,11 +52,15 @@ class AccessPolicy:
         """The token, for the start-up banner only; never log it elsewhere."""
         return self._token
 
-    def allows(self, query: Mapping[str, str], headers: Mapping[str, str]) -> bool:
-        """True when no token is required or the request carries the right one."""
+    def allows(self, query: Mapping[str, str], headers: Mapping[str, str],
+               cookies: Mapping[str, str] | None = None) -> bool:
+        """True when no token is required or the request carries the right one (query
+        parameter, bearer header, or the cookie the dashboard proxy sets)."""
         if self._token is None:
             return True
         given = query.get("token")
+        if given is None and cookies is not None:
+            given = cookies.get(COOKIE)
         if given is None:
             auth = headers.get("Authorization", "")
             if auth.startswith("Bearer "):

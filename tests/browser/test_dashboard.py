@@ -98,3 +98,31 @@ def test_record_episode_from_dashboard(teleop_app: Any, browser: Any, tmp_path: 
     result = subprocess.run([_robograsp_cli(), "dataset", "check", str(app.out)],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_dashboard_behind_the_token_proxy(browser: Any, tmp_path: Path) -> None:
+    """With a token, the dashboard is only reachable through the proxy: a browser without
+    the token gets 401; with ?token= the page and its WebSocket (cookie) both work."""
+    from teleop_app.app import TeleopApp
+    from teleop_app.config import AppConfig
+    from tests.browser.conftest import _two_free_ports
+
+    port, xr_port = _two_free_ports()
+    token = "lab-token-0123456789"
+    app = TeleopApp(AppConfig(task="pick_cup", xr_http=True, port=port, xr_port=xr_port,
+                              out=tmp_path / "rec", cert_dir=tmp_path / "certs", token=token))
+    app.start()
+    context = browser.new_context(viewport={"width": 1280, "height": 900})
+    try:
+        page = context.new_page()
+        response = page.goto(f"http://127.0.0.1:{port}/")
+        assert response is not None and response.status == 401
+        assert app.urls()["dashboard"].endswith(f"?token={token}")
+        page.goto(f"http://127.0.0.1:{port}/?token={token}")
+        # The GUI only renders once the page's WebSocket got through the proxy.
+        page.get_by_role("button", name="Start recording").wait_for(state="visible",
+                                                                    timeout=30_000)
+        assert app.proxy is not None and app.proxy.refused >= 1
+    finally:
+        context.close()
+        app.stop()

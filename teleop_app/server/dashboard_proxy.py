@@ -1,0 +1,114 @@
+"""A token-checking reverse proxy in front of the Viser dashboard.
+
+Viser has no authentication of its own, so when a token is required the dashboard server
+listens on an internal loopback port and this proxy is what listens on --host:--port. The
+first request must carry `?token=`; the proxy then sets an HttpOnly, SameSite=Strict
+cookie so the page's assets and its WebSocket (same origin) are let through too.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+
+import aiohttp
+from aiohttp import WSMsgType, web
+
+from teleop_app.security import COOKIE, AccessPolicy
+
+HOP_BY_HOP = {"connection", "keep-alive", "transfer-encoding", "upgrade", "content-length",
+              "content-encoding", "host"}
+
+
+class DashboardProxy:
+    def __init__(self, host: str, port: int, upstream_port: int, policy: AccessPolicy) -> None:
+        self.host, self.port = host, port
+        self.upstream = f"127.0.0.1:{upstream_port}"
+        self.policy = policy
+        self.refused = 0
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self._session: aiohttp.ClientSession | None = None
+
+    async def _handle(self, request: web.Request) -> web.StreamResponse:
+        if not self.policy.allows(request.query, request.headers, request.cookies):
+            self.refused += 1
+            return web.Response(status=401, text="RoboGrasp dashboard: missing or wrong token")
+        if request.headers.get("Upgrade", "").lower() == "websocket":
+            return await self._proxy_ws(request)
+        assert self._session is not None
+        url = f"http://{self.upstream}{request.rel_url.path}"
+        headers = {k: v for k, v in request.headers.items() if k.lower() not in HOP_BY_HOP}
+        async with self._session.request(request.method, url, headers=headers,
+                                         data=await request.read()) as upstream:
+            body = await upstream.read()
+            response = web.Response(status=upstream.status, body=body, headers={
+                k: v for k, v in upstream.headers.items() if k.lower() not in HOP_BY_HOP})
+        if "token" in request.query:
+            response.set_cookie(COOKIE, request.query["token"], httponly=True,
+                                samesite="Strict")
+        return response
+
+    async def _proxy_ws(self, request: web.Request) -> web.WebSocketResponse:
+        assert self._session is not None
+        protocols = [p.strip() for p in request.headers.get("Sec-WebSocket-Protocol", "")
+                     .split(",") if p.strip()]
+        client = web.WebSocketResponse(protocols=protocols, max_msg_size=0)
+        await client.prepare(request)
+        async with self._session.ws_connect(f"ws://{self.upstream}{request.rel_url.path}",
+                                            protocols=protocols, max_msg_size=0) as upstream:
+            async def pump(src: object, dst: object) -> None:
+                async for msg in src:  # type: ignore[attr-defined]
+                    if msg.type == WSMsgType.TEXT:
+                        await dst.send_str(msg.data)  # type: ignore[attr-defined]
+                    elif msg.type == WSMsgType.BINARY:
+                        await dst.send_bytes(msg.data)  # type: ignore[attr-defined]
+                    else:
+                        break
+            tasks = [asyncio.ensure_future(pump(client, upstream)),
+                     asyncio.ensure_future(pump(upstream, client))]
+            await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            for task in tasks:
+                task.cancel()
+        await client.close()
+        return client
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._serve, name="dashboard-proxy", daemon=True)
+        self._thread.start()
+        self._ready.wait(timeout=10.0)
+        if self._error is not None:
+            raise self._error
+
+    def _serve(self) -> None:
+        loop = asyncio.new_event_loop()
+        self._loop = loop
+        asyncio.set_event_loop(loop)
+        app = web.Application(client_max_size=64 * 1024 * 1024)
+        app.router.add_route("*", "/{tail:.*}", self._handle)
+        runner = web.AppRunner(app, access_log=None)
+        try:
+            self._session = loop.run_until_complete(_client_session())
+            loop.run_until_complete(runner.setup())
+            loop.run_until_complete(web.TCPSite(runner, self.host, self.port).start())
+        except BaseException as exc:  # noqa: BLE001 - reported to start()
+            self._error = exc
+            self._ready.set()
+            return
+        self._ready.set()
+        loop.run_forever()
+        loop.run_until_complete(self._session.close())
+        loop.run_until_complete(runner.cleanup())
+        loop.close()
+
+    def stop(self) -> None:
+        if self._loop is not None:
+            self._loop.call_soon_threadsafe(self._loop.stop)
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+
+async def _client_session() -> aiohttp.ClientSession:
+    return aiohttp.ClientSession()  # must be created inside the running loop
