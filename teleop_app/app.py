@@ -34,6 +34,7 @@ from teleop_app.security import AccessPolicy
 from teleop_app.server.dashboard_proxy import DashboardProxy
 from teleop_app.server.certs import ensure_certificate
 from teleop_app.server.xr_server import XRServer, make_ssl_context
+from teleop_app.teleop.keyboard import KEYMAP, KeyPress
 from teleop_app.teleop.safety import SafetyConfig
 from teleop_app.teleop.xr_input import XRInput
 
@@ -63,7 +64,7 @@ class TeleopApp:
         if not cfg.xr_http:
             ssl_context = make_ssl_context(*ensure_certificate(cfg.cert_dir, cfg.host))
         self.xr_server = XRServer(cfg.host, cfg.xr_port, self.policy, self.xr, self.status,
-                                  ssl_context)
+                                  ssl_context, on_key=self._on_key)
         self.message = ""
         self._lock = threading.RLock()
         self.dashboard: Any = None
@@ -109,8 +110,9 @@ class TeleopApp:
         port = self.cfg.port
         if self.dashboard is not None and self.proxy is None:
             port = self.dashboard.port  # viser moves to the next port when one is taken
-        return {"dashboard": f"http://{host}:{port}/{suffix}",
-                "headset": f"{self.xr_server.scheme}://{host}:{self.cfg.xr_port}/{suffix}"}
+        xr = f"{self.xr_server.scheme}://{host}:{self.cfg.xr_port}"
+        return {"dashboard": f"http://{host}:{port}/{suffix}", "headset": f"{xr}/{suffix}",
+                "keyboard": f"{xr}/keyboard{suffix}"}
 
     # --- recording ----------------------------------------------------------------------
     def _action(self) -> np.ndarray:
@@ -188,6 +190,17 @@ class TeleopApp:
         if name == "a":
             self.toggle_recording()
         elif name == "b":
+            self.discard()
+
+    def _on_key(self, press: KeyPress) -> None:
+        action, arg = KEYMAP[press.key]
+        if action == "jog":
+            self.loop.jog(np.array(arg))
+        elif action == "gripper":
+            self.loop.nudge_gripper(arg[0])
+        elif action == "record":
+            self.toggle_recording()
+        elif action == "discard":
             self.discard()
 
     def reset_scene(self, task: str | None = None, target: str | None = None) -> None:

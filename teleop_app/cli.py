@@ -68,6 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"RoboGrasp teleop ({'sim' if args.sim else 'real'}, task {args.task})")
     print(f"  dashboard: {urls['dashboard']}")
     print(f"  headset:   {urls['headset']}")
+    print(f"  keyboard:  {urls['keyboard']}")
     print(f"  recording to {args.out.resolve()}   (Ctrl-C to quit)", flush=True)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

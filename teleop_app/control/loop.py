@@ -88,6 +88,18 @@ class ControlLoop:
         with self._lock:
             self._gizmo_target = Pose.make(position, TOP_DOWN)
 
+    def jog(self, delta: FloatArray) -> None:
+        """Move the target by `delta` (3,) [m, base frame] from where it is now."""
+        with self._lock:
+            base = self._gizmo_target.pos if self._gizmo_target is not None else (
+                self.safety.commanded.pos)
+            self._gizmo_target = Pose.make(base + np.asarray(delta, dtype=np.float64), TOP_DOWN)
+
+    def nudge_gripper(self, delta: float) -> None:
+        with self._lock:
+            current = self._gizmo_gripper if self._gizmo_gripper is not None else self.gripper
+            self._gizmo_gripper = float(np.clip(current + delta, 0.0, 1.0))
+
     def set_gripper(self, value: float) -> None:
         with self._lock:
             self._gizmo_gripper = float(np.clip(value, 0.0, 1.0))

@@ -2,6 +2,7 @@
 
 Served by aiohttp on its own thread and event loop:
     GET /             web/index.html (the WebXR page) and its static files
+    GET /keyboard     web/keyboard.html (keyboard teleop for laptop rehearsals)
     GET /ws           WebSocket: XR frames in (robograsp xr_messages), status out at 5 Hz
     GET /api/status   JSON status of the app
 HTTPS with a self-signed certificate by default (WebXR needs a secure context); plain
@@ -22,6 +23,7 @@ from typing import Any
 from aiohttp import WSMsgType, web
 
 from teleop_app.security import AccessPolicy
+from teleop_app.teleop.keyboard import KeyPress, is_key_message, parse_key
 from teleop_app.teleop.xr_input import XRInput
 from teleop_app.teleop.xr_messages import MAX_MESSAGE_BYTES, XRMessageError, parse_xr_frame
 
@@ -31,16 +33,18 @@ WEB_DIR = Path(__file__).resolve().parents[2] / "web"
 PUBLIC_PREFIX = "/static/"
 
 StatusProvider = Callable[[], dict[str, Any]]
+KeyHandler = Callable[[KeyPress], None]
 
 
 class XRServer:
     def __init__(self, host: str, port: int, policy: AccessPolicy, xr: XRInput,
                  status: StatusProvider, ssl_context: ssl.SSLContext | None,
-                 web_dir: Path = WEB_DIR) -> None:
+                 on_key: KeyHandler | None = None, web_dir: Path = WEB_DIR) -> None:
         self.host, self.port = host, port
         self.policy = policy
         self.xr = xr
         self.status = status
+        self.on_key = on_key
         self.ssl_context = ssl_context
         self.web_dir = web_dir
         self.rejected = 0
@@ -65,6 +69,10 @@ class XRServer:
         return web.FileResponse(self.web_dir / "index.html",
                                 headers={"Cache-Control": "no-store"})
 
+    async def _keyboard(self, request: web.Request) -> web.StreamResponse:
+        return web.FileResponse(self.web_dir / "keyboard.html",
+                                headers={"Cache-Control": "no-store"})
+
     async def _status(self, request: web.Request) -> web.Response:
         return web.json_response(self.status())
 
@@ -77,7 +85,11 @@ class XRServer:
             async for msg in ws:
                 if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY):
                     try:
-                        self.xr.push(parse_xr_frame(msg.data))
+                        key = is_key_message(msg.data)
+                        if key is not None and self.on_key is not None:
+                            self.on_key(parse_key(key))
+                        else:
+                            self.xr.push(parse_xr_frame(msg.data))
                     except XRMessageError as exc:
                         self.rejected += 1
                         self.last_reject_reason = str(exc)
@@ -99,6 +111,7 @@ class XRServer:
     def _app(self) -> web.Application:
         app = web.Application(middlewares=[self._auth], client_max_size=MAX_MESSAGE_BYTES * 4)
         app.router.add_get("/", self._index)
+        app.router.add_get("/keyboard", self._keyboard)
         app.router.add_get("/ws", self._ws)
         app.router.add_get("/api/status", self._status)
         app.router.add_static("/static/", self.web_dir, show_index=False)

@@ -126,3 +126,32 @@ def test_dashboard_behind_the_token_proxy(browser: Any, tmp_path: Path) -> None:
     finally:
         context.close()
         app.stop()
+
+
+def test_keyboard_page_jogs_the_target_and_records(teleop_app: Any, browser: Any) -> None:
+    app = teleop_app
+    context = browser.new_context()
+    page = context.new_page()
+    try:
+        page.goto(f"http://127.0.0.1:{app.app.cfg.xr_port}/keyboard")
+        page.get_by_text("ee=").wait_for(timeout=10_000)  # status arrived: socket is open
+        start = app.status()["ee_pos"]
+        for key in ["w"] * 5 + ["d"] * 3 + ["r"] * 2:
+            page.keyboard.press(key)
+        s = app.wait_for(lambda s: abs(s["ee_pos"][0] - start[0] - 0.05) < 0.004
+                         and abs(s["ee_pos"][1] - start[1] + 0.03) < 0.004
+                         and abs(s["ee_pos"][2] - start[2] - 0.02) < 0.004,
+                         timeout=10.0, what="the arm to follow 5 x W, 3 x D, 2 x R")
+        page.keyboard.press("e")
+        page.keyboard.press("e")
+        app.wait_for(lambda s: abs(s["gripper_command"] - 0.5) < 1e-6, timeout=5.0,
+                     what="two E presses to close the gripper halfway")
+        page.keyboard.press(" ")
+        app.wait_for(lambda s: s["recording"] and s["frames"] > 3, timeout=10.0,
+                     what="Space to start recording")
+        page.keyboard.press("Backspace")
+        s = app.wait_for(lambda s: not s["recording"], timeout=10.0,
+                         what="Backspace to discard")
+        assert s["episodes_saved"] == 0
+    finally:
+        context.close()

@@ -1,0 +1,51 @@
+"""Keyboard teleop for laptop rehearsals: the one map from keys to actions.
+
+The browser page web/keyboard.html sends {"v": 1, "type": "key", "key": <KeyboardEvent.key>}
+over the same WebSocket as the headset; the app turns each press into a jog of the
+target (through the same safety filter), a gripper change or a recording action.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+from teleop_app.teleop.xr_messages import VERSION, XRMessageError
+
+JOG_STEP = 0.01  # [m] per key press
+GRIPPER_STEP = 0.25
+
+# key -> (action, argument). Jogs are in the robot base frame (x forward, y left, z up).
+KEYMAP: dict[str, tuple[str, tuple[float, ...]]] = {
+    "w": ("jog", (JOG_STEP, 0.0, 0.0)), "s": ("jog", (-JOG_STEP, 0.0, 0.0)),
+    "a": ("jog", (0.0, JOG_STEP, 0.0)), "d": ("jog", (0.0, -JOG_STEP, 0.0)),
+    "r": ("jog", (0.0, 0.0, JOG_STEP)), "f": ("jog", (0.0, 0.0, -JOG_STEP)),
+    "q": ("gripper", (-GRIPPER_STEP,)), "e": ("gripper", (GRIPPER_STEP,)),
+    " ": ("record", ()), "Backspace": ("discard", ()),
+}
+
+
+@dataclass(frozen=True)
+class KeyPress:
+    key: str
+
+
+def parse_key(msg: dict[str, object]) -> KeyPress:
+    """Validate an already-decoded {"type": "key"} message."""
+    if msg.get("v") != VERSION:
+        raise XRMessageError(f"unsupported version {msg.get('v')!r}")
+    key = msg.get("key")
+    if not isinstance(key, str) or key not in KEYMAP:
+        raise XRMessageError(f"key: expected one of {sorted(KEYMAP)}")
+    return KeyPress(key)
+
+
+def is_key_message(raw: str | bytes) -> dict[str, object] | None:
+    """The decoded message if it is a key press, else None (to be parsed as an XR frame)."""
+    if len(raw) > 256:
+        return None
+    try:
+        msg = json.loads(raw)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    return msg if isinstance(msg, dict) and msg.get("type") == "key" else None
