@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import asyncio
 import socket
-from collections.abc import Iterator
+import threading
+from collections.abc import Coroutine, Iterator
 from pathlib import Path
+from typing import Any, TypeVar
 
 import pytest
 
 from teleop_app.app import TeleopApp
 from teleop_app.config import AppConfig
+
+T = TypeVar("T")
 
 
 def free_port() -> int:
@@ -32,3 +37,22 @@ def app(tmp_path: Path) -> Iterator[TeleopApp]:
     running = start_app(tmp_path)
     yield running
     running.stop()
+
+
+def run_async(coro: Coroutine[Any, Any, T]) -> T:
+    """asyncio.run on a fresh thread: the session-scoped Playwright fixture of the browser
+    tests keeps an event loop running on the main thread, where asyncio.run refuses."""
+    box: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            box["result"] = asyncio.run(coro)
+        except BaseException as exc:  # noqa: BLE001 - re-raised on the caller's thread
+            box["error"] = exc
+
+    thread = threading.Thread(target=target)
+    thread.start()
+    thread.join()
+    if "error" in box:
+        raise box["error"]
+    return box["result"]

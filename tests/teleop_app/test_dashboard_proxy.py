@@ -11,6 +11,7 @@ import pytest
 
 from teleop_app.app import TeleopApp
 from teleop_app.config import AppConfig
+from tests.teleop_app.conftest import run_async
 
 
 def _port() -> int:
@@ -42,6 +43,6 @@ def test_proxy_refuses_requests_and_websockets_without_the_token(tmp_path: Path)
             async with session.ws_connect(f"ws://127.0.0.1:{port}/") as ws:
                 assert not ws.closed
     try:
-        asyncio.run(scenario())
+        run_async(scenario())
     finally:
         app.stop()

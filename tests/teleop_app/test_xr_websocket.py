@@ -13,7 +13,7 @@ import pytest
 
 from robograsp.data.check import check_dataset
 from teleop_app.app import TeleopApp
-from tests.teleop_app.conftest import start_app
+from tests.teleop_app.conftest import run_async, start_app
 
 RATE = 90.0  # Quest frame rate [Hz]
 
@@ -87,7 +87,7 @@ def test_clutched_motion_moves_the_twin_and_release_holds(app: TeleopApp) -> Non
                 s3 = await _status(session, _base(app))
                 assert not s3["engaged"]
                 np.testing.assert_allclose(s3["ee_pos"], s2["ee_pos"], atol=0.002)
-    asyncio.run(scenario())
+    run_async(scenario())
 
 
 def test_silent_stream_disengages_within_the_watchdog(app: TeleopApp) -> None:
@@ -105,7 +105,7 @@ def test_silent_stream_disengages_within_the_watchdog(app: TeleopApp) -> None:
                 await asyncio.sleep(0.3)
                 s_later = await _status(session, _base(app))
                 np.testing.assert_allclose(s_later["ee_pos"], s["ee_pos"], atol=0.002)
-    asyncio.run(scenario())
+    run_async(scenario())
 
 
 def test_malformed_messages_are_counted_and_never_move_the_arm(app: TeleopApp) -> None:
@@ -124,7 +124,7 @@ def test_malformed_messages_are_counted_and_never_move_the_arm(app: TeleopApp) -
                 after = await _status(session, _base(app))
                 assert after["rejected_messages"] - before["rejected_messages"] == len(bad)
                 np.testing.assert_allclose(after["ee_pos"], before["ee_pos"], atol=0.002)
-    asyncio.run(scenario())
+    run_async(scenario())
 
 
 def test_buttons_record_save_and_discard(app: TeleopApp) -> None:
@@ -147,7 +147,7 @@ def test_buttons_record_save_and_discard(app: TeleopApp) -> None:
                 await hs.hold(p, 0.3)
                 s = await _status(session, _base(app))
                 assert not s["recording"] and s["episodes_saved"] == 1
-    asyncio.run(scenario())
+    run_async(scenario())
     report = check_dataset(app.cfg.out)
     assert report.ok and len(report.good) == 1 and not report.partial
 
@@ -176,7 +176,7 @@ def test_token_is_required_when_set(tmp_path: Path) -> None:
             async with session.get(f"{base}/static/xr.js") as r:
                 assert r.status == 200  # static code is public: no state, no control
     try:
-        asyncio.run(scenario())
+        run_async(scenario())
         assert app.xr.frames == 1
     finally:
         app.stop()
@@ -193,7 +193,7 @@ def test_https_by_default_with_a_generated_certificate(tmp_path: Path) -> None:
                 async with session.get(f"https://127.0.0.1:{app.cfg.xr_port}/api/status",
                                        ssl=False) as r:
                     return r.status
-        assert asyncio.run(scenario()) == 200
+        assert run_async(scenario()) == 200
     finally:
         app.stop()
     # The certificate is reused, not regenerated, on the next start.
