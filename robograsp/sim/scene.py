@@ -33,9 +33,9 @@ class SceneConfig:
     physics_hz: float = 500.0
     image_width: int = 320
     image_height: int = 240
-    front_eye: tuple[float, float, float] = (1.0, 0.0, 0.62)
-    front_target: tuple[float, float, float] = (0.45, 0.0, 0.0)
-    front_fovy: float = 48.0
+    front_eye: tuple[float, float, float] = (0.90, 0.0, 0.50)
+    front_target: tuple[float, float, float] = (0.47, 0.0, 0.03)
+    front_fovy: float = 55.0
     msaa_samples: int = 0
 
     def __post_init__(self) -> None:
