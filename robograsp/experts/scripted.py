@@ -34,9 +34,13 @@ def grasp_point(obj: ObjectSpec, origin: FloatArray) -> FloatArray:
 
 
 def pre_grasp_command(obj: ObjectSpec, max_opening: float) -> float:
-    """Gripper command that opens the pads to the grasp width plus a margin."""
+    """Gripper command that opens the pads to the grasp width plus a margin.
+
+    Never more than half closed: a command past CLOSE_THRESHOLD (0.5) is a grasp attempt,
+    and the approach must not count as one.
+    """
     margin = 0.035 if obj.strategy == "diameter" else 0.03
-    opening = min(obj.grasp_width + margin, max_opening)
+    opening = min(max(obj.grasp_width + margin, 0.55 * max_opening), max_opening)
     return float(np.clip(1.0 - opening / max_opening, 0.0, 1.0))
 
 

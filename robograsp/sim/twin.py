@@ -152,7 +152,7 @@ class Twin:
 
     # --- cameras ------------------------------------------------------------------------
     def render(self, camera: str) -> np.ndarray:
-        """(H, W, 3) uint8 RGB image from a camera (about 25 ms per frame on CPU Mesa)."""
+        """(H, W, 3) uint8 RGB image from a camera (about 4-6 ms a frame on CPU Mesa, no MSAA)."""
         if camera not in self.cameras:
             raise ConfigError(f"unknown camera {camera!r}; valid: {', '.join(self.cameras)}")
         if self._renderer is None:
