@@ -71,6 +71,79 @@ def _cmd_dataset_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_detector_export(args: argparse.Namespace) -> int:
+    from robograsp.detection.export import ExportConfig, export_yolo_dataset
+
+    result = export_yolo_dataset(ExportConfig(dirs=tuple(args.dirs), out=args.out,
+                                              frames=args.frames, camera=args.camera,
+                                              seed=args.seed), progress=sys.stderr.isatty())
+    summary = result.to_json()
+    print(json.dumps(summary) if args.json else
+          f"wrote {summary['train_frames']} train / {summary['val_frames']} val frames "
+          f"({summary['train_episodes']} / {summary['val_episodes']} episodes) to "
+          f"{result.data_yaml}")
+    return 0
+
+
+def _cmd_detector_train(args: argparse.Namespace) -> int:
+    from robograsp.detection.train import DetectorTrainConfig, train_detector
+
+    cfg = DetectorTrainConfig(data=args.data, out=args.out, model=args.model,
+                              weights=args.weights, epochs=args.epochs, imgsz=args.imgsz,
+                              batch=args.batch, device=args.device, seed=args.seed)
+    result = train_detector(cfg, verbose=not args.json)
+    summary = result.to_json()
+    print(json.dumps(summary) if args.json else
+          f"mAP50 {result.map50:.4f}  mAP50-95 {result.map50_95:.4f}  "
+          f"({result.epochs} epochs, {result.seconds:.0f} s) -> {result.weights}")
+    return 0
+
+
+def _cmd_detector_label(args: argparse.Namespace) -> int:
+    from robograsp.detection.label import label_episodes
+
+    result = label_episodes(args.dir, args.weights, camera=args.camera, batch=args.batch,
+                            device=args.device, progress=sys.stderr.isatty())
+    summary = result.to_json()
+    print(json.dumps(summary) if args.json else
+          f"labelled {result.frames} frames of {result.episodes} episodes "
+          f"({100 * summary['detected_fraction']:.1f}% with a box)")
+    return 0
+
+
+def _add_detector(sub: argparse._SubParsersAction) -> None:
+    d = sub.add_parser("detector", help="grasp-box detector: export, train, label")
+    dsub = d.add_subparsers(dest="detector_command", required=True)
+    e = dsub.add_parser("export", help="episodes -> an Ultralytics dataset (split by episode)")
+    e.add_argument("dirs", type=Path, nargs="+")
+    e.add_argument("--out", type=Path, required=True)
+    e.add_argument("--frames", type=int, default=400, help="frames in total")
+    e.add_argument("--camera", default="front")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--json", action="store_true")
+    e.set_defaults(handler=_cmd_detector_export)
+    t = dsub.add_parser("train", help="train YOLO11 offline; report held-out mAP")
+    t.add_argument("--data", type=Path, required=True, help="data.yaml or its folder")
+    t.add_argument("--out", type=Path, default=Path("runs/detector"))
+    t.add_argument("--model", default="yolo11n.yaml", help="model YAML (random init)")
+    t.add_argument("--weights", type=Path, default=None, help="local .pt to start from")
+    t.add_argument("--epochs", type=int, default=40)
+    t.add_argument("--imgsz", type=int, default=320)
+    t.add_argument("--batch", type=int, default=16)
+    t.add_argument("--device", default="cpu")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--json", action="store_true")
+    t.set_defaults(handler=_cmd_detector_train)
+    lb = dsub.add_parser("label", help="write detector boxes into every episode")
+    lb.add_argument("dir", type=Path)
+    lb.add_argument("--weights", type=Path, required=True)
+    lb.add_argument("--camera", default="front")
+    lb.add_argument("--batch", type=int, default=16)
+    lb.add_argument("--device", default="cpu")
+    lb.add_argument("--json", action="store_true")
+    lb.set_defaults(handler=_cmd_detector_label)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="robograsp", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -102,6 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("dir", type=Path)
     i.add_argument("--json", action="store_true")
     i.set_defaults(handler=_cmd_dataset_info)
+    _add_detector(sub)
     return parser
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from robograsp.errors import ConfigError
 from robograsp.geometry import FloatArray, Pose
+from robograsp.sim.gl_compat import before_first_gl_context
 from robograsp.sim.robot_spec import RobotSpec
 from robograsp.sim.scene import FRONT_CAMERA, WRIST_CAMERA, SceneConfig, build_scene
 from robograsp.tasks.grasp_box import box_from_points, intrinsics_from_fovy
@@ -156,6 +157,7 @@ class Twin:
         if camera not in self.cameras:
             raise ConfigError(f"unknown camera {camera!r}; valid: {', '.join(self.cameras)}")
         if self._renderer is None:
+            before_first_gl_context()
             self._renderer = mujoco.Renderer(
                 self.model, self.config.image_height, self.config.image_width)
         self._renderer.update_scene(self.data, camera=camera)

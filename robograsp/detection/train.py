@@ -1,0 +1,94 @@
+"""`robograsp detector train`: YOLO11 on an exported dataset, offline, then held-out mAP.
+
+Defaults are the fastest settings measured to reach the paper's mAP50 > 0.98 on the twin's
+tasks on 2 CPU cores (docs/benchmarks.md); random init from the model YAML unless
+`weights` points at a local checkpoint.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from robograsp.detection.offline import ultralytics_yolo
+from robograsp.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class DetectorTrainConfig:
+    """data: data.yaml from `detector export`; model: an Ultralytics model YAML (built
+    from scratch) such as yolo11n.yaml or yolo11m.yaml; weights: a local .pt to start from."""
+
+    data: Path
+    out: Path = Path("runs/detector")
+    model: str = "yolo11n.yaml"
+    weights: Path | None = None
+    epochs: int = 40
+    imgsz: int = 320
+    batch: int = 16
+    device: str = "cpu"
+    seed: int = 0
+    mosaic: float = 0.5
+    patience: int = 15
+
+    def __post_init__(self) -> None:
+        data = Path(self.data)
+        if data.is_dir():
+            data = data / "data.yaml"
+        if not data.is_file():
+            raise ConfigError(f"--data: no dataset YAML at {data} (run `robograsp detector "
+                              "export` first)")
+        spec = yaml.safe_load(data.read_text()) or {}
+        root = Path(spec.get("path", data.parent))
+        for split in ("train", "val"):
+            images = root / str(spec.get(split, f"images/{split}"))
+            if not images.is_dir() or not any(images.iterdir()):
+                raise ConfigError(f"{data}: the {split} split ({images}) has no images")
+        if self.weights is None and not self.model.endswith(".yaml"):
+            raise ConfigError(f"--model must be a model YAML (e.g. yolo11n.yaml), got "
+                              f"{self.model!r}; pass a local checkpoint with --weights")
+        if self.weights is not None and not Path(self.weights).is_file():
+            raise ConfigError(f"--weights: file not found: {self.weights}")
+        if self.epochs < 1 or self.imgsz < 32 or self.imgsz % 32:
+            raise ConfigError(f"--epochs must be >= 1 and --imgsz a multiple of 32 (>= 32); "
+                              f"got {self.epochs}, {self.imgsz}")
+        object.__setattr__(self, "data", data)
+
+
+@dataclass(frozen=True)
+class DetectorTrainResult:
+    map50: float
+    map50_95: float
+    epochs: int
+    weights: Path
+    seconds: float
+
+    def to_json(self) -> dict[str, object]:
+        return {"map50": self.map50, "map50_95": self.map50_95, "epochs": self.epochs,
+                "weights": str(self.weights), "seconds": round(self.seconds, 1)}
+
+
+def train_detector(cfg: DetectorTrainConfig, verbose: bool = True) -> DetectorTrainResult:
+    yolo = ultralytics_yolo()
+    model = yolo(str(cfg.weights) if cfg.weights else cfg.model, task="detect")
+    start = time.monotonic()
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    model.train(
+        data=str(cfg.data), epochs=cfg.epochs, imgsz=cfg.imgsz, batch=cfg.batch,
+        device=cfg.device, workers=0, amp=False, plots=False, seed=cfg.seed,
+        project=str(cfg.out.resolve().parent), name=cfg.out.name, exist_ok=True,
+        mosaic=cfg.mosaic, patience=cfg.patience, verbose=verbose, pretrained=False,
+        warmup_epochs=1.0, close_mosaic=max(1, cfg.epochs // 4),
+    )
+    best = cfg.out / "weights" / "best.pt"
+    if not best.is_file():
+        raise ConfigError(f"training finished without {best}")
+    metrics = yolo(str(best), task="detect").val(
+        data=str(cfg.data), imgsz=cfg.imgsz, device=cfg.device, plots=False,
+        verbose=False, workers=0, split="val", project=str(cfg.out.resolve().parent),
+        name=f"{cfg.out.name}_val", exist_ok=True)
+    return DetectorTrainResult(float(metrics.box.map50), float(metrics.box.map), cfg.epochs,
+                               best, time.monotonic() - start)
