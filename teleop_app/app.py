@@ -19,6 +19,7 @@ import numpy as np
 
 from robograsp.collect import ACTION_LAYOUT
 from robograsp.control.ik import IKController
+from robograsp.detection.detector import GraspDetector
 from robograsp.data.meta import CameraInfo, EpisodeMeta
 from robograsp.errors import RoboGraspError
 from robograsp.sim.observe import Observation
@@ -28,6 +29,7 @@ from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
 from teleop_app.cameras.sim import SimCameraRig
 from teleop_app.config import AppConfig
 from teleop_app.control.loop import ControlLoop, LoopConfig
+from teleop_app.perception.live_detector import LiveDetector
 from teleop_app.recording.recorder import Recorder
 from teleop_app.robots.sim import SimRobot
 from teleop_app.security import AccessPolicy
@@ -55,7 +57,13 @@ class TeleopApp:
         self.safety_config = SafetyConfig()
         self.loop = ControlLoop(self.robot, self.ik, self.xr, self.safety_config,
                                 LoopConfig(rate_hz=cfg.control_hz))
-        self.recorder = Recorder(cfg.out, action=self._action)
+        self.live: LiveDetector | None = None
+        if cfg.detector is not None:
+            self.live = LiveDetector(GraspDetector(cfg.detector),
+                                     lambda: self.robot.twin.task.class_names)
+            self.rig.add_listener(self.live.on_snapshot)
+        self.recorder = Recorder(cfg.out, action=self._action,
+                                 prediction=self.live.best_box if self.live else None)
         self._monitors: tuple[SuccessMonitor, GraspMonitor] | None = None
         self.rig.add_listener(self._score)
         self.rig.add_listener(self.recorder.on_snapshot)
@@ -75,6 +83,8 @@ class TeleopApp:
         # Physics, control, cameras, recorder and servers share one GIL; the default 5 ms
         # switch interval would add up to 5 ms of latency per hand-off to the control loop.
         sys.setswitchinterval(SWITCH_INTERVAL)
+        if self.live is not None:
+            self.live.start()
         self.rig.start()
         self.loop.start()
         self.xr_server.start()
@@ -101,6 +111,8 @@ class TeleopApp:
         self.xr_server.stop()
         self.loop.stop()
         self.rig.stop()
+        if self.live is not None:
+            self.live.stop()
         self.robot.disconnect()
 
     # --- URLs ---------------------------------------------------------------------------
@@ -142,6 +154,8 @@ class TeleopApp:
             with self.robot.lock:
                 self._monitors = (SuccessMonitor(twin, twin.target),
                                   GraspMonitor(twin, twin.target))
+            if self.live is not None:
+                self.live.prompt_class = twin.target if task.prompted else None
             path = self.recorder.start(meta, cameras)
             self.message = "recording"
             return path
@@ -243,6 +257,9 @@ class TeleopApp:
             "task": twin.task.name,
             "target": twin.target,
             "realtime_factor": round(self.robot.realtime_factor, 3),
+            "detector_hz": round(self.live.rate.rate(), 1) if self.live else None,
+            "detector_box": [round(float(v), 4) for v in self.live.best_box()]
+            if self.live else None,
             "time": time.time(),
         }
 

@@ -40,6 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--control-hz", type=float, default=200.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cert-dir", type=Path, default=DEFAULT_CERT_DIR)
+    p.add_argument("--detector", type=Path, default=None,
+                   help="grasp-detector weights (.pt): live boxes on the feed, recorded")
     return p
 
 
@@ -47,7 +49,8 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
     return AppConfig(sim=args.sim, task=args.task, target=args.target, robot=args.robot,
                      host=args.host, port=args.port, xr_port=args.xr_port,
                      xr_http=args.xr_http, token=args.token, out=args.out, fps=args.fps,
-                     control_hz=args.control_hz, seed=args.seed, cert_dir=args.cert_dir)
+                     control_hz=args.control_hz, seed=args.seed, cert_dir=args.cert_dir,
+                     detector=args.detector)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -17,6 +17,7 @@ class AppConfig:
     host: interface for the XR endpoint and the dashboard; off loopback a token is needed.
     port: dashboard (Viser) port; xr_port: headset page, WebSocket and /api/status.
     fps: camera and recording rate [Hz]; control_hz: control-loop rate [Hz].
+    detector: grasp-detector weights (.pt) for the live overlay and recorded predictions.
     """
 
     sim: bool = True
@@ -35,6 +36,7 @@ class AppConfig:
     image_width: int = 320
     image_height: int = 240
     cert_dir: Path = DEFAULT_CERT_DIR
+    detector: Path | None = None
 
     def __post_init__(self) -> None:
         task = get_task(self.task)
@@ -48,5 +50,7 @@ class AppConfig:
             raise ConfigError(f"--port and --xr-port must differ (both {self.port})")
         if not 1.0 <= self.fps <= 60.0:
             raise ConfigError(f"--fps must be 1..60 Hz, got {self.fps}")
+        if self.detector is not None and not Path(self.detector).is_file():
+            raise ConfigError(f"--detector: weights file not found: {self.detector}")
         if self.token is not None and len(self.token) < 12:
             raise ConfigError("--token must be at least 12 characters")

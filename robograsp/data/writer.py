@@ -94,14 +94,16 @@ class EpisodeWriter:
     `save()`, discards the episode.
     """
 
-    def __init__(self, out_dir: Path, meta: EpisodeMeta, cameras: Mapping[str, CameraInfo]
-                 ) -> None:
+    def __init__(self, out_dir: Path, meta: EpisodeMeta, cameras: Mapping[str, CameraInfo],
+                 predictions: bool = False) -> None:
         """Create `out_dir/<task>_<YYYYmmddTHHMMSS>_<hex6>.hdf5.partial` (never overwriting).
 
         Args:
             out_dir: directory for the episode; created if missing.
             meta: the episode metadata.
             cameras: camera name -> CameraInfo; keys must equal the infos' names.
+            predictions: also record a live detector's box per step
+                (/observations/grasp_box_pred; `add_step(grasp_box_pred=...)` then required).
         """
         if not _TASK_NAME.fullmatch(meta.task):
             raise ConfigError(f"task {meta.task!r} cannot be used in a file name; use "
@@ -111,6 +113,7 @@ class EpisodeWriter:
                 raise ConfigError(f"cameras[{key!r}] describes a camera named {cam.name!r}")
         self._meta = meta
         self._cameras = dict(cameras)
+        self._predictions = predictions
         self._n_steps = 0
         self._last_timestamp = -np.inf
         out_dir = Path(out_dir)
@@ -157,9 +160,15 @@ class EpisodeWriter:
             f.create_dataset(f"{schema.EXTRINSICS}/{cam.name}", shape=(0, 4, 4),
                              maxshape=(None, 4, 4), dtype=np.float64,
                              chunks=(ARRAY_CHUNK_STEPS, 4, 4))
-        for name, trailing in self._meta.step_shapes().items():
+        for name, trailing in self._step_shapes().items():
             f.create_dataset(name, shape=(0, *trailing), maxshape=(None, *trailing),
                              dtype=np.float64, chunks=(ARRAY_CHUNK_STEPS, *trailing))
+
+    def _step_shapes(self) -> dict[str, tuple[int, ...]]:
+        shapes = self._meta.step_shapes()
+        if self._predictions:
+            shapes[schema.GRASP_BOX_PRED] = (6,)
+        return shapes
 
     @property
     def path(self) -> Path:
@@ -209,7 +218,8 @@ class EpisodeWriter:
     def add_step(self, *, images: Mapping[str, np.ndarray],
                  extrinsics: Mapping[str, np.ndarray], qpos: np.ndarray, ee_pose: np.ndarray,
                  gripper: float | np.ndarray, grasp_box: np.ndarray, object_boxes: np.ndarray,
-                 object_poses: np.ndarray, action: np.ndarray, timestamp: float) -> None:
+                 object_poses: np.ndarray, action: np.ndarray, timestamp: float,
+                 grasp_box_pred: np.ndarray | None = None) -> None:
         """Append one control step. Everything is validated before anything is written.
 
         Args:
@@ -219,6 +229,7 @@ class EpisodeWriter:
             gripper: opening in [0, 1], scalar or (1,); grasp_box: (6,) schema grasp box.
             object_boxes: (K, 6); object_poses: (K, 7) in the base frame.
             action: (A,) commanded action; timestamp: seconds since the start, non-decreasing.
+            grasp_box_pred: (6,) the live detector's box, when opened with predictions=True.
 
         Raises EpisodeError naming the field on a bad value, or if the writer is not open.
         """
@@ -227,14 +238,19 @@ class EpisodeWriter:
             if set(given) != set(self._cameras):
                 raise self._fail(f"add_step: {kind} has cameras {sorted(given)}, expected "
                                  f"{sorted(self._cameras)}")
-        shapes = self._meta.step_shapes()
-        values = {
+        shapes = self._step_shapes()
+        if (grasp_box_pred is not None) != self._predictions:
+            raise self._fail("add_step: grasp_box_pred must be given exactly when the writer "
+                             "was opened with predictions=True")
+        values: dict[str, object] = {
             schema.QPOS: qpos, schema.EE_POSE: ee_pose,
             schema.GRIPPER: np.reshape(np.asarray(gripper, dtype=object), -1),
             schema.GRASP_BOX: grasp_box, schema.OBJECT_BOXES: object_boxes,
             schema.OBJECT_POSES: object_poses, schema.ACTION: action,
             schema.TIMESTAMPS: timestamp,
         }
+        if grasp_box_pred is not None:
+            values[schema.GRASP_BOX_PRED] = grasp_box_pred
         arrays = {name: self._array(name, v, shapes[name]) for name, v in values.items()}
         for name, arr in arrays.items():
             problems = range_problems(name, arr, len(self._meta.class_names), ("object",))

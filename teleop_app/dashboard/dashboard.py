@@ -185,13 +185,18 @@ class Dashboard:
             return
         self._last_snapshot_time = snapshot.timestamp
         names = self.app.robot.twin.task.class_names
+        live = self.app.live.latest() if self.app.live is not None else None
         for camera, handle in self.images.items():
             image = snapshot.images.get(camera)
             if image is None:
                 continue
             if camera == "front":
-                image = draw_boxes(image, snapshot.object_boxes, names,
-                                   highlight=int(snapshot.grasp_box[0]))
+                if live is not None:  # the detector's boxes, with confidences
+                    image = draw_boxes(image, live.boxes, names, highlight=int(live.best[0])
+                                       if live.best[5] > 0 else None, confidence=True)
+                else:  # no detector: the twin's ground truth
+                    image = draw_boxes(image, snapshot.object_boxes, names,
+                                       highlight=int(snapshot.grasp_box[0]))
             handle.image = image
 
     def _update_status(self) -> None:
@@ -204,7 +209,9 @@ class Dashboard:
             f"**Loop** {s['loop_hz']:.0f} Hz · IK error {s['ik_error_mm']:.2f} mm · "
             f"latency p50 {s['latency_ms_p50']:.2f} ms  \n"
             f"**EE** ({', '.join(f'{v:.3f}' for v in s['ee_pos'])}) m · gripper "
-            f"{s['gripper']:.2f}")
+            f"{s['gripper']:.2f}  \n"
+            + (f"**Detector** {s['detector_hz']:.1f} Hz" if s["detector_hz"] is not None
+               else "**Boxes** ground truth (no --detector)"))
         self.start_btn.disabled = s["recording"]
         for button in (self.stop_btn, self.discard_btn):
             button.disabled = not s["recording"]

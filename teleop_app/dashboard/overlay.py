@@ -12,9 +12,9 @@ OTHER = (80, 200, 255)
 
 
 def draw_boxes(image: np.ndarray, boxes: np.ndarray, class_names: Sequence[str],
-               highlight: int | None = None) -> np.ndarray:
+               highlight: int | None = None, confidence: bool = False) -> np.ndarray:
     """A copy of `image` (H, W, 3 RGB) with each box (K, 6) with confidence > 0 drawn;
-    the box of class `highlight` is drawn thick and labelled."""
+    the box of class `highlight` is drawn thick; labels carry the confidence if asked."""
     out = np.ascontiguousarray(image).copy()
     h, w = out.shape[:2]
     for box in np.atleast_2d(boxes):
@@ -26,7 +26,8 @@ def draw_boxes(image: np.ndarray, boxes: np.ndarray, class_names: Sequence[str],
         is_target = highlight is not None and int(cls) == highlight
         colour = HIGHLIGHT if is_target else OTHER
         cv2.rectangle(out, (x0, y0), (x1, y1), colour, 2 if is_target else 1)
-        if is_target and 0 <= int(cls) < len(class_names):
-            cv2.putText(out, class_names[int(cls)], (x0, max(10, y0 - 4)),
+        if (is_target or confidence) and 0 <= int(cls) < len(class_names):
+            text = class_names[int(cls)] + (f" {conf:.2f}" if confidence else "")
+            cv2.putText(out, text, (x0, max(10, y0 - 4)),
                         cv2.FONT_HERSHEY_SIMPLEX, 0.35, colour, 1, cv2.LINE_AA)
     return out

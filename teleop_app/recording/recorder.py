@@ -23,6 +23,7 @@ from robograsp.errors import RoboGraspError
 from robograsp.sim.observe import Observation
 
 ActionProvider = Callable[[], np.ndarray]
+PredictionProvider = Callable[[], np.ndarray]
 QUEUE_STEPS = 64
 
 
@@ -39,10 +40,15 @@ class RecorderStatus:
 class Recorder:
     """Start / stop+save / discard episodes; feed it with `on_snapshot`."""
 
-    def __init__(self, out_dir: Path, action: ActionProvider) -> None:
+    def __init__(self, out_dir: Path, action: ActionProvider,
+                 prediction: PredictionProvider | None = None) -> None:
+        """action: the commanded action now; prediction: the live detector's best box now
+        (recorded as /observations/grasp_box_pred when given)."""
         self.out_dir = out_dir
         self._action = action
-        self._queue: queue.Queue[tuple[Observation, np.ndarray] | None] = queue.Queue(QUEUE_STEPS)
+        self._prediction = prediction
+        self._queue: queue.Queue[tuple[Observation, np.ndarray, np.ndarray | None] | None] = (
+            queue.Queue(QUEUE_STEPS))
         self._writer: EpisodeWriter | None = None
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
@@ -63,7 +69,8 @@ class Recorder:
             if self._writer is not None:
                 raise RoboGraspError("already recording; stop or discard first")
             self.error = None
-            self._writer = EpisodeWriter(self.out_dir, meta, cameras)
+            self._writer = EpisodeWriter(self.out_dir, meta, cameras,
+                                         predictions=self._prediction is not None)
             self._frames = self._dropped = 0
             self._first_stamp = None
             self._started = time.monotonic()
@@ -77,7 +84,8 @@ class Recorder:
         if self._writer is None:
             return
         try:
-            self._queue.put_nowait((snapshot, self._action()))
+            prediction = self._prediction() if self._prediction is not None else None
+            self._queue.put_nowait((snapshot, self._action(), prediction))
         except queue.Full:
             self._dropped += 1
 
@@ -86,13 +94,13 @@ class Recorder:
             item = self._queue.get()
             if item is None:
                 return
-            snapshot, action = item
+            snapshot, action, prediction = item
             if self._first_stamp is None:
                 self._first_stamp = snapshot.timestamp
             step = snapshot.as_step()
             step["timestamp"] = max(0.0, snapshot.timestamp - self._first_stamp)
             try:
-                writer.add_step(**step, action=action)
+                writer.add_step(**step, action=action, grasp_box_pred=prediction)
                 self._frames += 1
             except (RoboGraspError, OSError) as exc:
                 # Keep draining so the producer never blocks; the episode is marked bad.
