@@ -111,6 +111,15 @@ def _cmd_detector_label(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_detector_label_ui(args: argparse.Namespace) -> int:
+    from robograsp.detection.label_ui import LabelUIConfig, serve
+
+    serve(LabelUIConfig(dirs=tuple(args.dirs), out=args.out, frames=args.frames,
+                        camera=args.camera, port=args.port,
+                        classes=tuple(args.classes.split(",")) if args.classes else None))
+    return 0
+
+
 def _add_detector(sub: argparse._SubParsersAction) -> None:
     d = sub.add_parser("detector", help="grasp-box detector: export, train, label")
     dsub = d.add_subparsers(dest="detector_command", required=True)
@@ -142,6 +151,15 @@ def _add_detector(sub: argparse._SubParsersAction) -> None:
     lb.add_argument("--device", default="cpu")
     lb.add_argument("--json", action="store_true")
     lb.set_defaults(handler=_cmd_detector_label)
+    ui = dsub.add_parser("label-ui", help="label grasp boxes by hand in the browser")
+    ui.add_argument("dirs", type=Path, nargs="+")
+    ui.add_argument("--out", type=Path, required=True, help="YOLO dataset folder")
+    ui.add_argument("--frames", type=int, default=500)
+    ui.add_argument("--camera", default="front")
+    ui.add_argument("--port", type=int, default=8090)
+    ui.add_argument("--classes", default=None,
+                    help="comma-separated class names (default: the tasks' targets)")
+    ui.set_defaults(handler=_cmd_detector_label_ui)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -84,25 +84,70 @@ def class_names_for(paths: list[Path]) -> tuple[str, ...]:
     return tuple(names)
 
 
+@dataclass(frozen=True)
+class FrameRef:
+    """One sampled frame: an episode, a step, and the split it belongs to."""
+
+    episode: Path
+    step: int
+    split: str
+
+    @property
+    def stem(self) -> str:
+        return f"{self.episode.stem}_{self.step:04d}"
+
+
+def sample_frames(paths: list[Path], frames: int, val_fraction: float, seed: int
+                  ) -> list[FrameRef]:
+    """~`frames` frames evenly over episodes and time; whole episodes go to "val" (at
+    least one, unless there is only one episode)."""
+    order = np.random.default_rng(seed).permutation(len(paths))
+    n_val = max(1, int(round(val_fraction * len(paths)))) if len(paths) > 1 else 0
+    val = {paths[i] for i in order[:n_val]}
+    per_episode = max(1, frames // len(paths))
+    refs = []
+    for path in paths:
+        with EpisodeReader(path) as r:
+            n = len(r)
+        steps = np.unique(np.linspace(0, n - 1, num=min(per_episode, n)).round().astype(int))
+        refs += [FrameRef(path, int(t), "val" if path in val else "train") for t in steps]
+    return refs
+
+
+def write_data_yaml(out: Path, names: tuple[str, ...]) -> Path:
+    for split in ("train", "val"):
+        (out / "images" / split).mkdir(parents=True, exist_ok=True)
+        (out / "labels" / split).mkdir(parents=True, exist_ok=True)
+    data_yaml = out / "data.yaml"
+    data_yaml.write_text(yaml.safe_dump({
+        "path": str(out.resolve()), "train": "images/train", "val": "images/val",
+        "names": dict(enumerate(names))}, sort_keys=False))
+    return data_yaml
+
+
+def write_frame(out: Path, ref: FrameRef, image: np.ndarray,
+                boxes: list[tuple[int, float, float, float, float]]) -> None:
+    """Write one image and its YOLO label file (class cx cy w h, normalised)."""
+    cv2.imwrite(str(out / "images" / ref.split / f"{ref.stem}.jpg"),
+                cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
+    lines = [f"{c} {cx:.6f} {cy:.6f} {w:.6f} {h:.6f}" for c, cx, cy, w, h in boxes]
+    (out / "labels" / ref.split / f"{ref.stem}.txt").write_text(
+        "\n".join(lines) + "\n" if lines else "")
+
+
 def export_yolo_dataset(cfg: ExportConfig, progress: bool = False) -> ExportResult:
     paths = _episodes(cfg.dirs)
     names = class_names_for(paths)
-    rng = np.random.default_rng(cfg.seed)
-    order = rng.permutation(len(paths))
-    n_val = max(1, int(round(cfg.val_fraction * len(paths))))
-    val = {paths[i] for i in order[:n_val]}
-    per_episode = max(1, cfg.frames // len(paths))
-    counts = {"train": 0, "val": 0}
-    for split in counts:
-        (cfg.out / "images" / split).mkdir(parents=True, exist_ok=True)
-        (cfg.out / "labels" / split).mkdir(parents=True, exist_ok=True)
-    for path in tqdm(paths, desc="export", unit="ep", disable=not progress):
-        split = "val" if path in val else "train"
-        counts[split] += _export_episode(path, cfg, names, per_episode, split)
-    data_yaml = cfg.out / "data.yaml"
-    data_yaml.write_text(yaml.safe_dump({
-        "path": str(cfg.out.resolve()), "train": "images/train", "val": "images/val",
-        "names": dict(enumerate(names))}, sort_keys=False))
+    refs = sample_frames(paths, cfg.frames, cfg.val_fraction, cfg.seed)
+    data_yaml = write_data_yaml(cfg.out, names)
+    by_episode: dict[Path, list[FrameRef]] = {}
+    for ref in refs:
+        by_episode.setdefault(ref.episode, []).append(ref)
+    for path, episode_refs in tqdm(by_episode.items(), desc="export", unit="ep",
+                                   disable=not progress):
+        _export_episode(path, cfg, names, episode_refs)
+    counts = {split: sum(r.split == split for r in refs) for split in ("train", "val")}
+    val = {r.episode for r in refs if r.split == "val"}
     result = ExportResult(cfg.out, data_yaml, names, counts["train"], counts["val"],
                           tuple(p.name for p in paths if p not in val),
                           tuple(p.name for p in paths if p in val))
@@ -111,8 +156,8 @@ def export_yolo_dataset(cfg: ExportConfig, progress: bool = False) -> ExportResu
     return result
 
 
-def _export_episode(path: Path, cfg: ExportConfig, names: tuple[str, ...], n: int,
-                    split: str) -> int:
+def _export_episode(path: Path, cfg: ExportConfig, names: tuple[str, ...],
+                    refs: list[FrameRef]) -> None:
     with EpisodeReader(path) as r:
         if cfg.camera not in r.camera_names:
             raise ConfigError(f"{path}: no camera {cfg.camera!r}; cameras: "
@@ -120,18 +165,11 @@ def _export_episode(path: Path, cfg: ExportConfig, names: tuple[str, ...], n: in
         boxes = r.array(schema.OBJECT_BOXES)
         targets = set(get_task(r.meta.task).target_names)
         episode_names = list(r.meta.class_names)
-        steps = np.unique(np.linspace(0, len(r) - 1, num=min(n, len(r))).round().astype(int))
-        for t in steps:
-            image = r.image(cfg.camera, int(t))
-            stem = f"{path.stem}_{t:04d}"
-            cv2.imwrite(str(cfg.out / "images" / split / f"{stem}.jpg"),
-                        cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
-            lines = []
-            for box in boxes[t]:
+        for ref in refs:
+            labels = []
+            for box in boxes[ref.step]:
                 cls, cx, cy, w, h, conf = (float(v) for v in box)
                 name = episode_names[int(cls)]
                 if conf > 0 and name in targets:
-                    lines.append(f"{names.index(name)} {cx:.6f} {cy:.6f} {w:.6f} {h:.6f}")
-            (cfg.out / "labels" / split / f"{stem}.txt").write_text("\n".join(lines) + "\n"
-                                                                    if lines else "")
-        return len(steps)
+                    labels.append((names.index(name), cx, cy, w, h))
+            write_frame(cfg.out, ref, r.image(cfg.camera, ref.step), labels)

@@ -1,0 +1,167 @@
+"""`robograsp detector label-ui`: label grasp boxes by hand, for recorded real episodes.
+
+A small page (web/label.html) on 127.0.0.1 steps through frames sampled like `detector
+export` (evenly, split by episode): drag a box over the grasp region, pick the class with
+a digit key, Enter saves and moves on. Labels land in the same Ultralytics layout that
+`detector train` reads, one file per frame, written when saved, so stopping at any point
+keeps everything labelled so far; restarting resumes from the files on disk.
+
+It listens on loopback only: labelling is local work and needs no token.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+from aiohttp import web
+
+from robograsp.data.check import check_dataset
+from robograsp.data.reader import EpisodeReader
+from robograsp.detection.export import (
+    FrameRef, class_names_for, sample_frames, write_data_yaml, write_frame,
+)
+from robograsp.errors import ConfigError
+
+WEB_DIR = Path(__file__).resolve().parents[2] / "web"
+HOST = "127.0.0.1"
+
+
+@dataclass(frozen=True)
+class LabelUIConfig:
+    dirs: tuple[Path, ...]
+    out: Path
+    frames: int = 500
+    camera: str = "front"
+    port: int = 8090
+    seed: int = 0
+    classes: tuple[str, ...] | None = None
+
+
+class LabelSession:
+    """The frames to label and what is on disk for each."""
+
+    def __init__(self, cfg: LabelUIConfig) -> None:
+        paths: list[Path] = []
+        for d in cfg.dirs:
+            paths += check_dataset(d, decode_images=False).good
+        if not paths:
+            raise ConfigError(f"no readable episodes in {', '.join(map(str, cfg.dirs))}")
+        paths.sort()
+        self.cfg = cfg
+        self.names = cfg.classes or class_names_for(paths)
+        self.refs: list[FrameRef] = sample_frames(paths, cfg.frames, 0.2, cfg.seed)
+        self.data_yaml = write_data_yaml(cfg.out, self.names)
+        skipped = cfg.out / "skipped.json"
+        self._skipped_file = skipped
+        self.skipped: set[str] = set(json.loads(skipped.read_text())) if skipped.is_file() else set()
+
+    def _label_path(self, ref: FrameRef) -> Path:
+        return self.cfg.out / "labels" / ref.split / f"{ref.stem}.txt"
+
+    def image(self, i: int) -> bytes:
+        ref = self.refs[i]
+        with EpisodeReader(ref.episode) as r:
+            if self.cfg.camera not in r.camera_names:
+                raise ConfigError(f"{ref.episode}: no camera {self.cfg.camera!r}")
+            rgb = r.image(self.cfg.camera, ref.step)
+        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        return bytes(buf) if ok else b""
+
+    def boxes(self, i: int) -> list[list[float]]:
+        path = self._label_path(self.refs[i])
+        if not path.is_file():
+            return []
+        return [[float(v) for v in line.split()] for line in path.read_text().splitlines()
+                if line.strip()]
+
+    def save(self, i: int, boxes: list[list[float]]) -> None:
+        parsed = []
+        for b in boxes:
+            if len(b) != 5:
+                raise ConfigError("each box is [class, cx, cy, w, h]")
+            cls, cx, cy, w, h = b
+            if int(cls) != cls or not 0 <= cls < len(self.names):
+                raise ConfigError(f"class {cls} out of range 0..{len(self.names) - 1}")
+            if not all(0.0 <= v <= 1.0 for v in (cx, cy, w, h)) or w <= 0 or h <= 0:
+                raise ConfigError("box centre and size must be normalised to [0, 1]")
+            parsed.append((int(cls), float(cx), float(cy), float(w), float(h)))
+        ref = self.refs[i]
+        with EpisodeReader(ref.episode) as r:
+            image = r.image(self.cfg.camera, ref.step)
+        write_frame(self.cfg.out, ref, image, parsed)
+        self.skipped.discard(ref.stem)
+        self._write_skipped()
+
+    def skip(self, i: int) -> None:
+        ref = self.refs[i]
+        for path in (self._label_path(ref),
+                     self.cfg.out / "images" / ref.split / f"{ref.stem}.jpg"):
+            path.unlink(missing_ok=True)
+        self.skipped.add(ref.stem)
+        self._write_skipped()
+
+    def _write_skipped(self) -> None:
+        self._skipped_file.write_text(json.dumps(sorted(self.skipped)))
+
+    def state(self) -> dict[str, object]:
+        frames = [{"stem": r.stem, "split": r.split,
+                   "labelled": self._label_path(r).is_file(), "skipped": r.stem in self.skipped}
+                  for r in self.refs]
+        first_open = next((i for i, f in enumerate(frames)
+                           if not f["labelled"] and not f["skipped"]), 0)
+        return {"names": list(self.names), "frames": frames, "next": first_open,
+                "data": str(self.data_yaml)}
+
+
+def make_app(session: LabelSession) -> web.Application:
+    def index_of(request: web.Request) -> int:
+        i = int(request.match_info["i"])
+        if not 0 <= i < len(session.refs):
+            raise web.HTTPNotFound(text=f"frame {i} out of range")
+        return i
+
+    async def page(_: web.Request) -> web.StreamResponse:
+        return web.FileResponse(WEB_DIR / "label.html")
+
+    async def state(_: web.Request) -> web.Response:
+        return web.json_response(session.state())
+
+    async def image(request: web.Request) -> web.Response:
+        return web.Response(body=session.image(index_of(request)), content_type="image/jpeg")
+
+    async def get_labels(request: web.Request) -> web.Response:
+        return web.json_response({"boxes": session.boxes(index_of(request))})
+
+    async def put_labels(request: web.Request) -> web.Response:
+        i = index_of(request)
+        try:
+            body = await request.json()
+            if body.get("skip"):
+                session.skip(i)
+            else:
+                session.save(i, body.get("boxes", []))
+        except (ConfigError, ValueError, TypeError, AttributeError) as exc:
+            return web.json_response({"error": str(exc)}, status=400)
+        return web.json_response({"ok": True})
+
+    app = web.Application()
+    app.router.add_get("/", page)
+    app.router.add_get("/api/state", state)
+    app.router.add_get("/api/frame/{i}.jpg", image)
+    app.router.add_get("/api/labels/{i}", get_labels)
+    app.router.add_put("/api/labels/{i}", put_labels)
+    app.router.add_static("/static/", WEB_DIR, show_index=False)
+    return app
+
+
+def serve(cfg: LabelUIConfig) -> None:
+    """Run until Ctrl-C."""
+    session = LabelSession(cfg)
+    print(f"labelling {len(session.refs)} frames into {cfg.out}: http://{HOST}:{cfg.port}/",
+          flush=True)
+    web.run_app(make_app(session), host=HOST, port=cfg.port, print=None,
+                loop=asyncio.new_event_loop())
