@@ -138,18 +138,14 @@ class Twin:
     def pad_contacts(self, name: str) -> tuple[list[FloatArray], list[FloatArray]]:
         """World contact points between each pad (left, right) and object `name`."""
         body = self._obj_body[name]
-        left: list[FloatArray] = []
-        right: list[FloatArray] = []
+        points: tuple[list[FloatArray], list[FloatArray]] = ([], [])
         for i in range(self.data.ncon):
             c = self.data.contact[i]
             g1, g2 = int(c.geom1), int(c.geom2)
-            for pad, other, out in ((self._pads[0], None, left), (self._pads[1], None, right)):
-                del other
-                if pad in (g1, g2):
-                    obj_geom = g2 if g1 == pad else g1
-                    if self.model.geom_bodyid[obj_geom] == body:
-                        out.append(c.pos.copy())
-        return left, right
+            for side, pad in enumerate(self._pads):
+                if pad in (g1, g2) and self.model.geom_bodyid[g2 if g1 == pad else g1] == body:
+                    points[side].append(c.pos.copy())
+        return points
 
     # --- cameras ------------------------------------------------------------------------
     def render(self, camera: str) -> np.ndarray:
