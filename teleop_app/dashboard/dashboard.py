@@ -152,8 +152,8 @@ class Dashboard:
         period = 1.0 / SCENE_HZ
         status_every = max(1, int(SCENE_HZ / STATUS_HZ))
         i = 0
+        next_time = time.monotonic()
         while self._running.is_set():
-            t0 = time.monotonic()
             try:
                 if not self.replaying:
                     self._update_scene()
@@ -163,7 +163,13 @@ class Dashboard:
             except Exception as exc:  # noqa: BLE001 - a display glitch must not kill the UI
                 self.app.message = f"dashboard: {exc}"
             i += 1
-            time.sleep(max(0.0, period - (time.monotonic() - t0)))
+            # A fixed schedule (not "sleep one period") keeps the rate at SCENE_HZ.
+            next_time += period
+            delay = next_time - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                next_time = time.monotonic()
 
     def _update_scene(self) -> None:
         robot = self.app.robot
