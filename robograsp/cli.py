@@ -136,7 +136,7 @@ def _add_detector(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--out", type=Path, default=Path("runs/detector"))
     t.add_argument("--model", default="yolo11n.yaml", help="model YAML (random init)")
     t.add_argument("--weights", type=Path, default=None, help="local .pt to start from")
-    t.add_argument("--epochs", type=int, default=40)
+    t.add_argument("--epochs", type=int, default=25)
     t.add_argument("--imgsz", type=int, default=320)
     t.add_argument("--batch", type=int, default=16)
     t.add_argument("--device", default="cpu")

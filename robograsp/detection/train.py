@@ -26,7 +26,7 @@ class DetectorTrainConfig:
     out: Path = Path("runs/detector")
     model: str = "yolo11n.yaml"
     weights: Path | None = None
-    epochs: int = 40
+    epochs: int = 25
     imgsz: int = 320
     batch: int = 16
     device: str = "cpu"
