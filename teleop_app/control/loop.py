@@ -108,8 +108,9 @@ class ControlLoop:
         latest = self.xr.latest()
         if latest is None or latest.frame.head is None:
             return False
-        self.calibration = Calibration.from_head(latest.frame.head.quat)
-        self.clutch.release()
+        with self._lock:
+            self.calibration = Calibration.from_head(latest.frame.head.quat)
+            self.clutch.release()
         return True
 
     def resync(self) -> None:
@@ -120,6 +121,7 @@ class ControlLoop:
             self.safety.reset(Pose.make(state.ee_pose.pos, TOP_DOWN))
             self.clutch.release()
             self._gizmo_target = None
+            self._gizmo_gripper = None
             self.gripper = 0.0
 
     # --- lifecycle ----------------------------------------------------------------------
@@ -172,7 +174,10 @@ class ControlLoop:
         squeezed = controller.button(SQUEEZE) > PRESS
         if squeezed and not self.clutch.engaged and self.allow_engage:
             self.clutch.engage(hand_pos, hand_rot, self.safety.commanded)
-            self._gizmo_target = None  # the headset takes over; the gizmo follows
+            # The headset takes over: the gizmo follows it, and on release the gripper
+            # keeps the trigger's last value instead of jumping back to the slider's.
+            self._gizmo_target = None
+            self._gizmo_gripper = None
         elif not squeezed and self.clutch.engaged:
             self.clutch.release()
         if not self.clutch.engaged:

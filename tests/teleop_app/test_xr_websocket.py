@@ -200,3 +200,21 @@ def test_https_by_default_with_a_generated_certificate(tmp_path: Path) -> None:
     before = (tmp_path / "certs" / "cert.pem").read_bytes()
     start_app(tmp_path, xr_http=False).stop()
     assert (tmp_path / "certs" / "cert.pem").read_bytes() == before
+
+
+def test_releasing_the_clutch_keeps_the_gripper_closed(app: TeleopApp) -> None:
+    """An object held with the trigger stays held when the grip is released, even if the
+    dashboard's gripper slider was used before."""
+    app.loop.set_gripper(0.0)  # the slider was touched earlier
+
+    async def scenario() -> None:
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(f"{_base(app)}/ws") as ws:
+                hs = Headset(ws)
+                p = [0.0, 1.2, -0.3]
+                await hs.hold(p, 0.3, squeeze=1.0, trigger=1.0)
+                assert (await _status(session, _base(app)))["gripper_command"] == 1.0
+                await hs.hold(p, 0.3)  # grip and trigger released
+                s = await _status(session, _base(app))
+                assert not s["engaged"] and s["gripper_command"] == 1.0
+    run_async(scenario())
