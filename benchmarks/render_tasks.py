@@ -93,9 +93,8 @@ def pick_step(action: np.ndarray, grip_col: int, moment: str) -> int:
     """The step to draw: "close" = the one before the full-close command (gripper around the
     grasp region), "approach" = the first one with the tool above the grasp point, about to
     descend (the target unoccluded by the fingers)."""
-    # The full-close command (1.0); the pre-grasp opening of handle and wall grasps is
-    # itself a command above metrics.CLOSE_THRESHOLD, so that threshold would pick the
-    # approach.
+    # The full-close command (1.0), not metrics.CLOSE_THRESHOLD: the pre-grasp opening is a
+    # partial command of its own (at most the threshold), so only 1.0 marks the closure.
     closing = np.flatnonzero(action[:, grip_col] >= FULL_CLOSE)
     if not closing.size:
         return len(action) // 2
@@ -169,7 +168,7 @@ def check_projection(width: int, height: int, lifted_step: int = 35) -> float:
     """
     import mujoco
 
-    from benchmarks.run import run_expert_episode
+    from benchmarks.common import run_expert_episode
     from robograsp.control.ik import IKController
     from robograsp.sim.robot_spec import load_robot_spec
     from robograsp.sim.twin import Twin

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import socket
 import tempfile
 import time
@@ -16,6 +17,7 @@ import aiohttp
 import numpy as np
 
 import robograsp  # noqa: F401  (offscreen GL before mujoco)
+from benchmarks.common import machine_info
 from teleop_app.app import TeleopApp
 from teleop_app.config import AppConfig
 
@@ -119,11 +121,15 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
     seconds = 3.0 if args.quick else 10.0
+    machine = machine_info()
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         latency = bench_latency(Path(tmp), seconds)
         recording = bench_recording(Path(tmp), seconds)
+    # 1-min load average before and after: other processes on the machine skew timings.
+    machine["loadavg_1min"] = [load_before, os.getloadavg()[0]]
     print(markdown(latency, recording))
-    print(json.dumps({"latency": latency, "recording": recording}))
+    print(json.dumps({"latency": latency, "recording": recording, "machine": machine}))
     return 0
 
 
