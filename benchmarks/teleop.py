@@ -105,7 +105,8 @@ def markdown(latency: dict[str, object], recording: dict[str, object]) -> str:
     lines = ["| input rate | latency p50 | latency p99 | loop rate | loop jitter p99 | "
              "dashboard 3D updates |", "|---|---|---|---|---|---|"]
     for rate, r in latency.items():
-        assert isinstance(r, dict)
+        if not isinstance(r, dict):
+            continue
         lines.append(f"| {rate} | {r['latency_ms_p50']:.2f} ms | {r['latency_ms_p99']:.2f} ms | "
                      f"{r['loop_hz']:.0f} Hz | {r['loop_jitter_ms_p99']:.2f} ms | "
                      f"{r['dashboard_hz']:.1f} Hz |")

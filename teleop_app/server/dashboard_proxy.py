@@ -38,10 +38,9 @@ class DashboardProxy:
             return web.Response(status=401, text="RoboGrasp dashboard: missing or wrong token")
         if request.headers.get("Upgrade", "").lower() == "websocket":
             return await self._proxy_ws(request)
-        assert self._session is not None
         url = f"http://{self.upstream}{request.rel_url.path}"
         headers = {k: v for k, v in request.headers.items() if k.lower() not in HOP_BY_HOP}
-        async with self._session.request(request.method, url, headers=headers,
+        async with self.session.request(request.method, url, headers=headers,
                                          data=await request.read()) as upstream:
             body = await upstream.read()
             response = web.Response(status=upstream.status, body=body, headers={
@@ -51,13 +50,18 @@ class DashboardProxy:
                                 samesite="Strict")
         return response
 
+    @property
+    def session(self) -> aiohttp.ClientSession:
+        if self._session is None:
+            raise RuntimeError("dashboard proxy used before start()")
+        return self._session
+
     async def _proxy_ws(self, request: web.Request) -> web.WebSocketResponse:
-        assert self._session is not None
         protocols = [p.strip() for p in request.headers.get("Sec-WebSocket-Protocol", "")
                      .split(",") if p.strip()]
         client = web.WebSocketResponse(protocols=protocols, max_msg_size=0)
         await client.prepare(request)
-        async with self._session.ws_connect(f"ws://{self.upstream}{request.rel_url.path}",
+        async with self.session.ws_connect(f"ws://{self.upstream}{request.rel_url.path}",
                                             protocols=protocols, max_msg_size=0) as upstream:
             async def pump(src: object, dst: object) -> None:
                 async for msg in src:  # type: ignore[attr-defined]

@@ -56,7 +56,7 @@ def test_box_lands_on_the_object_in_the_rendered_frame(rg6, task_name, target, c
         box = twin.grasp_box(target)
     h, w = image.shape[:2]
     assert box[5] == 1.0 and box[0] == task.class_names.index(target)
-    cx, cy, bw, bh = box[1] * w, box[2] * h, box[3] * w, box[4] * h
+    cx, cy, bw = box[1] * w, box[2] * h, box[3] * w
     # The object's colour dominates a small patch at the box centre ...
     patch = image[int(cy) - 2:int(cy) + 3, int(cx) - 2:int(cx) + 3].reshape(-1, 3)
     hue = np.asarray(colour) / max(colour)
