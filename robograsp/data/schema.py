@@ -34,6 +34,8 @@ attrs (file root)
 /observations/grasp_box     float64 (T, 6) the target's grasp box (GRASP_BOX_FIELDS)
 /observations/object_boxes  float64 (T, K, 6) every object's grasp box
 /observations/object_poses  float64 (T, K, 7) every object's pose in the base frame
+/observations/grasp_box_pred float64 (T, 6) optional: the detector's box per step (class ids
+                            in class_names), from `detector label` or the app's live detector
 /action                     float64 (T, A) commanded action, columns per action_layout
 /timestamps                 float64 (T,) seconds since the episode started
 """

@@ -275,3 +275,21 @@ def test_dataset_info(tmp_path: Path) -> None:
     assert info["success_rate"] == 0.5
     assert info["duration_s"] == pytest.approx(8 / FPS)
     assert info["unreadable"] == [] and info["partial"] == 0
+
+
+def test_live_predictions_round_trip(tmp_path: Path) -> None:
+    cams = make_cameras()
+    writer = EpisodeWriter(tmp_path, make_meta(), cams, predictions=True)
+    boxes = [np.array([1, 0.5, 0.5, 0.1, 0.2, 0.9]), np.array(schema.NO_BOX)]
+    for t, box in enumerate(boxes):
+        writer.add_step(**make_step(t, cams), grasp_box_pred=box)
+    with pytest.raises(EpisodeError, match="grasp_box_pred"):
+        writer.add_step(**make_step(2, cams))  # a prediction is required on every step
+    path = writer.save(success=True)
+    with EpisodeReader(path) as r:
+        np.testing.assert_array_equal(r.array(schema.GRASP_BOX_PRED), np.stack(boxes))
+    assert check_episode(path) == []
+    plain = EpisodeWriter(tmp_path, make_meta(), cams)
+    with pytest.raises(EpisodeError, match="grasp_box_pred"):
+        plain.add_step(**make_step(0, cams), grasp_box_pred=boxes[0])
+    plain.discard()
