@@ -1,8 +1,8 @@
 """`robograsp detector train`: YOLO11 on an exported dataset, offline, then held-out mAP.
 
-Defaults are the fastest settings measured to reach the paper's mAP50 > 0.98 on the twin's
-tasks on 2 CPU cores (docs/benchmarks.md); random init from the model YAML unless
-`weights` points at a local checkpoint.
+Random init from the model YAML unless `weights` points at a local checkpoint. The
+defaults reach held-out mAP50 0.995 on PickBig and PickGoods in ~12.5 min on 2 CPU cores,
+but 0.83 on PickCup (docs/benchmarks.md, "Grasp detector training").
 """
 
 from __future__ import annotations

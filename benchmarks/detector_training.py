@@ -1,0 +1,91 @@
+"""Detector training with `robograsp detector train`'s defaults, per task: held-out mAP50
+per epoch, plotted to docs/images/detector_training.png.
+
+    python -m benchmarks.detector_training --work /tmp/dettrain      # ~40 min on 2 cores
+    python -m benchmarks.detector_training --work /tmp/dettrain --plot-only
+
+Per task: 30 seeded expert episodes (`robograsp collect --seed 1`), 400 frames exported
+(`detector export`, 80/20 split by episode), then `detector train --json` with defaults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+TASKS = ("pick_big", "pick_cup", "pick_goods")
+PLOT = Path(__file__).resolve().parents[1] / "docs" / "images" / "detector_training.png"
+
+
+def _cli(*args: str) -> str:
+    exe = Path(sys.executable).with_name("robograsp")
+    out = subprocess.run([str(exe), *args], check=True, capture_output=True, text=True)
+    return out.stdout.strip().splitlines()[-1]
+
+
+def run(work: Path) -> dict[str, dict[str, object]]:
+    results = {}
+    for task in TASKS:
+        episodes, data, out = work / "episodes" / task, work / f"yolo_{task}", work / f"run_{task}"
+        if not episodes.is_dir():
+            _cli("collect", "--task", task, "--episodes", "30", "--seed", "1", "--out",
+                 str(episodes), "--json")
+        if not (data / "data.yaml").is_file():
+            _cli("detector", "export", str(episodes), "--out", str(data), "--frames", "400",
+                 "--json")
+        results[task] = json.loads(_cli("detector", "train", "--data", str(data), "--out",
+                                        str(out), "--json"))
+    return results
+
+
+def curves(work: Path) -> dict[str, list[tuple[int, float]]]:
+    out = {}
+    for task in TASKS:
+        path = work / f"run_{task}" / "results.csv"
+        if path.is_file():
+            with path.open() as f:
+                rows = list(csv.DictReader(f))
+            key = next(k for k in rows[0] if "mAP50(B)" in k)
+            out[task] = [(int(r["epoch"]), float(r[key])) for r in rows]
+    return out
+
+
+def plot(data: dict[str, list[tuple[int, float]]], path: Path = PLOT) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
+    for task, points in data.items():
+        ax.plot([p[0] for p in points], [p[1] for p in points], marker=".", label=task)
+    ax.axhline(0.98, color="grey", linestyle="--", linewidth=1, label="paper: mAP > 0.98")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("held-out mAP50")
+    ax.set_ylim(0, 1.02)
+    ax.set_title("yolo11n from scratch, detector train defaults, 2 CPU cores")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.detector_training")
+    parser.add_argument("--work", type=Path, required=True)
+    parser.add_argument("--plot-only", action="store_true")
+    args = parser.parse_args()
+    if not args.plot_only:
+        print(json.dumps(run(args.work)))
+    plot(curves(args.work))
+    print(f"wrote {PLOT}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
