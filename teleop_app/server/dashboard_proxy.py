@@ -9,12 +9,12 @@ cookie so the page's assets and its WebSocket (same origin) are let through too.
 from __future__ import annotations
 
 import asyncio
-import threading
 
 import aiohttp
 from aiohttp import WSMsgType, web
 
 from teleop_app.security import COOKIE, AccessPolicy
+from teleop_app.server.background import BackgroundServer
 
 HOP_BY_HOP = {"connection", "keep-alive", "transfer-encoding", "upgrade", "content-length",
               "content-encoding", "host"}
@@ -26,11 +26,10 @@ class DashboardProxy:
         self.upstream = f"127.0.0.1:{upstream_port}"
         self.policy = policy
         self.refused = 0
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._thread: threading.Thread | None = None
-        self._ready = threading.Event()
-        self._error: BaseException | None = None
         self._session: aiohttp.ClientSession | None = None
+        self._server = BackgroundServer("dashboard-proxy", self._app, host, port,
+                                        on_startup=self._open_session,
+                                        on_cleanup=self._close_session)
 
     async def _handle(self, request: web.Request) -> web.StreamResponse:
         if not self.policy.allows(request.query, request.headers, request.cookies):
@@ -79,40 +78,20 @@ class DashboardProxy:
         await client.close()
         return client
 
-    def start(self) -> None:
-        self._thread = threading.Thread(target=self._serve, name="dashboard-proxy", daemon=True)
-        self._thread.start()
-        self._ready.wait(timeout=10.0)
-        if self._error is not None:
-            raise self._error
-
-    def _serve(self) -> None:
-        loop = asyncio.new_event_loop()
-        self._loop = loop
-        asyncio.set_event_loop(loop)
+    def _app(self) -> web.Application:
         app = web.Application(client_max_size=64 * 1024 * 1024)
         app.router.add_route("*", "/{tail:.*}", self._handle)
-        runner = web.AppRunner(app, access_log=None)
-        try:
-            self._session = loop.run_until_complete(_client_session())
-            loop.run_until_complete(runner.setup())
-            loop.run_until_complete(web.TCPSite(runner, self.host, self.port).start())
-        except BaseException as exc:  # noqa: BLE001 - reported to start()
-            self._error = exc
-            self._ready.set()
-            return
-        self._ready.set()
-        loop.run_forever()
-        loop.run_until_complete(self._session.close())
-        loop.run_until_complete(runner.cleanup())
-        loop.close()
+        return app
+
+    async def _open_session(self) -> None:
+        self._session = aiohttp.ClientSession()  # bound to the server's loop
+
+    async def _close_session(self) -> None:
+        if self._session is not None:
+            await self._session.close()
+
+    def start(self) -> None:
+        self._server.start()
 
     def stop(self) -> None:
-        if self._loop is not None:
-            self._loop.call_soon_threadsafe(self._loop.stop)
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-
-
-async def _client_session() -> aiohttp.ClientSession:
-    return aiohttp.ClientSession()  # must be created inside the running loop
+        self._server.stop()

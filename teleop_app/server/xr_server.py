@@ -15,7 +15,6 @@ from __future__ import annotations
 import asyncio
 import json
 import ssl
-import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ from typing import Any
 from aiohttp import WSMsgType, web
 
 from teleop_app.security import AccessPolicy
+from teleop_app.server.background import BackgroundServer
 from teleop_app.teleop.keyboard import KeyPress, is_key_message, parse_key
 from teleop_app.teleop.xr_input import XRInput
 from teleop_app.teleop.xr_messages import MAX_MESSAGE_BYTES, XRMessageError, parse_xr_frame
@@ -50,11 +50,7 @@ class XRServer:
         self.rejected = 0
         self.clients = 0
         self.last_reject_reason = ""
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._runner: web.AppRunner | None = None
-        self._thread: threading.Thread | None = None
-        self._started = threading.Event()
-        self._error: BaseException | None = None
+        self._server = BackgroundServer("xr-server", self._app, host, port, ssl_context)
 
     # --- HTTP ---------------------------------------------------------------------------
     @web.middleware
@@ -119,35 +115,10 @@ class XRServer:
 
     # --- lifecycle ----------------------------------------------------------------------
     def start(self) -> None:
-        self._thread = threading.Thread(target=self._serve, name="xr-server", daemon=True)
-        self._thread.start()
-        self._started.wait(timeout=10.0)
-        if self._error is not None:
-            raise self._error
-
-    def _serve(self) -> None:
-        loop = asyncio.new_event_loop()
-        self._loop = loop
-        asyncio.set_event_loop(loop)
-        try:
-            self._runner = web.AppRunner(self._app(), access_log=None)
-            loop.run_until_complete(self._runner.setup())
-            site = web.TCPSite(self._runner, self.host, self.port, ssl_context=self.ssl_context)
-            loop.run_until_complete(site.start())
-        except BaseException as exc:  # noqa: BLE001 - reported to start()
-            self._error = exc
-            self._started.set()
-            return
-        self._started.set()
-        loop.run_forever()
-        loop.run_until_complete(self._runner.cleanup())
-        loop.close()
+        self._server.start()
 
     def stop(self) -> None:
-        if self._loop is not None:
-            self._loop.call_soon_threadsafe(self._loop.stop)
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
+        self._server.stop()
 
     @property
     def scheme(self) -> str:
