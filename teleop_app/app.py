@@ -34,7 +34,7 @@ from teleop_app.recording.recorder import Recorder
 from teleop_app.robots.sim import SimRobot
 from teleop_app.security import AccessPolicy
 from teleop_app.server.dashboard_proxy import DashboardProxy
-from teleop_app.server.certs import ensure_certificate
+from teleop_app.server.certs import ensure_certificate, lan_ip
 from teleop_app.server.xr_server import XRServer, make_ssl_context
 from teleop_app.teleop.keyboard import KEYMAP, KeyPress
 from teleop_app.teleop.safety import SafetyConfig
@@ -118,7 +118,9 @@ class TeleopApp:
     # --- URLs ---------------------------------------------------------------------------
     def urls(self) -> dict[str, str]:
         suffix = self.policy.url_suffix()
-        host = self.cfg.host if self.cfg.host not in ("0.0.0.0", "::", "") else _lan_ip()
+        host = self.cfg.host
+        if host in ("0.0.0.0", "::", ""):
+            host = lan_ip() or "127.0.0.1"
         port = self.cfg.port
         if self.dashboard is not None and self.proxy is None:
             port = self.dashboard.port  # viser moves to the next port when one is taken
@@ -268,12 +270,3 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
-
-
-def _lan_ip() -> str:
-    try:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.connect(("10.255.255.255", 1))
-            return str(s.getsockname()[0])
-    except OSError:
-        return "127.0.0.1"

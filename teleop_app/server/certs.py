@@ -18,15 +18,22 @@ from cryptography.x509.oid import NameOID
 DEFAULT_CERT_DIR = Path.home() / ".config" / "robograsp" / "xr-cert"
 
 
-def _local_names() -> tuple[list[str], list[str]]:
-    names = ["localhost", socket.gethostname()]
-    ips = ["127.0.0.1", "::1"]
+def lan_ip() -> str | None:
+    """This machine's address on its default route's interface, if it has one."""
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.connect(("10.255.255.255", 1))  # no packet is sent; picks the LAN interface
-            ips.append(s.getsockname()[0])
+            return str(s.getsockname()[0])
     except OSError:
-        pass
+        return None
+
+
+def _local_names() -> tuple[list[str], list[str]]:
+    names = ["localhost", socket.gethostname()]
+    ips = ["127.0.0.1", "::1"]
+    lan = lan_ip()
+    if lan is not None:
+        ips.append(lan)
     return names, ips
 
 
