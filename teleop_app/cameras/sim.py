@@ -10,6 +10,7 @@ from robograsp.sim.observe import Observation, observe
 from robograsp.sim.twin import Twin
 from teleop_app.cameras.base import CameraRig
 from teleop_app.robots.sim import SimRobot
+from teleop_app.timing import FixedRate
 
 
 class SimCameraRig(CameraRig):
@@ -47,10 +48,9 @@ class SimCameraRig(CameraRig):
     def _run(self) -> None:
         # The OpenGL context lives on this thread: every render, and closing a renderer
         # of a twin the robot replaced, happens here.
-        period = 1.0 / self.fps
+        rate = FixedRate(self.fps)
         source: Twin | None = None
         view: Twin | None = None
-        next_time = time.monotonic()
         while self._running.is_set():
             t0 = time.monotonic()
             with self.robot.lock:  # held only to copy the state
@@ -65,11 +65,6 @@ class SimCameraRig(CameraRig):
             self.render_ms = (time.monotonic() - t0) * 1000.0
             self._latest = snapshot
             self._publish(snapshot)
-            next_time += period
-            delay = next_time - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                next_time = time.monotonic()  # fell behind: skip, do not burst
+            rate.sleep()
         if view is not None:
             view.close()

@@ -20,7 +20,8 @@ from robograsp.geometry import FloatArray, Pose
 from teleop_app.robots.base import Robot
 from teleop_app.teleop.clutch import Calibration, Clutch
 from teleop_app.teleop.safety import SafetyConfig, SafetyFilter
-from teleop_app.teleop.xr_input import RateMeter, XRInput
+from teleop_app.teleop.xr_input import XRInput
+from teleop_app.timing import FixedRate, RateMeter
 from teleop_app.teleop.xr_messages import SQUEEZE, TRIGGER
 
 PRESS = 0.5
@@ -137,23 +138,16 @@ class ControlLoop:
             self._thread = None
 
     def _run(self) -> None:
-        dt = 1.0 / self.config.rate_hz
-        next_tick = time.monotonic()
+        rate = FixedRate(self.config.rate_hz)
         while self._running.is_set():
-            now = time.monotonic()
-            self.jitter_ms.append((now - next_tick) * 1000.0)
+            self.jitter_ms.append(rate.lateness() * 1000.0)
             if len(self.jitter_ms) > 2000:
                 del self.jitter_ms[:1000]
             try:
-                self.tick(dt, now)
+                self.tick(rate.period)
             except RoboGraspError:
                 self.safety.hold("error")
-            next_tick += dt
-            delay = next_tick - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                next_tick = time.monotonic()
+            rate.sleep()
 
     # --- one tick -----------------------------------------------------------------------
     def _xr_desired(self, now: float) -> tuple[Pose | None, float | None, float, float | None]:

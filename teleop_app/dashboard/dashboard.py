@@ -8,7 +8,6 @@ app; they never touch the robot or the disk themselves.
 from __future__ import annotations
 
 import threading
-import time
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -19,6 +18,7 @@ from robograsp.tasks.registry import TASKS
 from teleop_app.dashboard.overlay import draw_boxes
 from teleop_app.dashboard.replay import EpisodePlayer
 from teleop_app.dashboard.scene_view import TwinSceneView, add_workspace_box
+from teleop_app.timing import FixedRate
 
 if TYPE_CHECKING:
     from teleop_app.app import TeleopApp
@@ -149,10 +149,9 @@ class Dashboard:
 
     # --- updates ------------------------------------------------------------------------
     def _run(self) -> None:
-        period = 1.0 / SCENE_HZ
+        rate = FixedRate(SCENE_HZ)
         status_every = max(1, int(SCENE_HZ / STATUS_HZ))
         i = 0
-        next_time = time.monotonic()
         while self._running.is_set():
             try:
                 if not self.replaying:
@@ -163,13 +162,7 @@ class Dashboard:
             except Exception as exc:  # noqa: BLE001 - a display glitch must not kill the UI
                 self.app.message = f"dashboard: {exc}"
             i += 1
-            # A fixed schedule (not "sleep one period") keeps the rate at SCENE_HZ.
-            next_time += period
-            delay = next_time - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                next_time = time.monotonic()
+            rate.sleep()
 
     def _update_scene(self) -> None:
         robot = self.app.robot

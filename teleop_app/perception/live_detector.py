@@ -17,7 +17,7 @@ import numpy as np
 from robograsp.data.schema import NO_BOX
 from robograsp.detection.detector import GraspDetector
 from robograsp.sim.observe import Observation
-from teleop_app.teleop.xr_input import RateMeter
+from teleop_app.timing import RateMeter
 
 ClassNames = Callable[[], tuple[str, ...]]
 

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+
+from teleop_app.timing import RateMeter
 
 from teleop_app.teleop.xr_messages import BUTTON_A, BUTTON_B, XRFrame
 
@@ -22,26 +23,6 @@ PRESS = 0.5
 class ReceivedFrame:
     frame: XRFrame
     received: float  # time.monotonic() on arrival [s]
-
-
-class RateMeter:
-    """Events per second over a sliding window."""
-
-    def __init__(self, window: float = 1.0) -> None:
-        self.window = window
-        self._times: deque[float] = deque()
-
-    def tick(self, now: float) -> None:
-        self._times.append(now)
-        self._trim(now)
-
-    def _trim(self, now: float) -> None:
-        while self._times and now - self._times[0] > self.window:
-            self._times.popleft()
-
-    def rate(self, now: float | None = None) -> float:
-        self._trim(time.monotonic() if now is None else now)
-        return len(self._times) / self.window
 
 
 class XRInput:
