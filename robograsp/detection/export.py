@@ -2,7 +2,8 @@
 
 Frames are sampled evenly over episodes and over time within each episode. The split is
 by episode (no episode has frames on both sides), so validation measures generalisation
-to new placements, as the paper's held-out evaluation does. Labels are the ground-truth
+to new placements, as the paper's held-out evaluation does, and stratified by target, so
+each target has about the same share of its episodes on each side. Labels are the ground-truth
 grasp boxes of every object that is a *target* of its task and visible (the small block of
 PickBig is a distractor and is not labelled; all four goods of PickGoods are).
 """
@@ -97,13 +98,42 @@ class FrameRef:
         return f"{self.episode.stem}_{self.step:04d}"
 
 
+def stratified_val(groups: list[object], val_fraction: float, seed: int) -> set[int]:
+    """Indices of the validation items: round(val_fraction * N) of them (at least one,
+    unless N < 2), stratified by group. Within each group the items are shuffled and the
+    i-th of n gets the key (i + 0.5) / n; the lowest keys go to validation (ties broken at
+    random), so each group gives about val_fraction of its items."""
+    if len(groups) < 2:
+        return set()
+    rng = np.random.default_rng(seed)
+    members: dict[object, list[int]] = {}
+    for index, group in enumerate(groups):
+        members.setdefault(group, []).append(index)
+    keyed = []
+    for items in members.values():
+        order = rng.permutation(len(items))
+        keyed += [((rank + 0.5) / len(items), float(rng.random()), items[i])
+                  for rank, i in enumerate(order)]
+    keyed.sort()
+    n_val = max(1, round(val_fraction * len(groups)))
+    return {k[2] for k in keyed[:n_val]}
+
+
+def split_episodes(paths: list[Path], val_fraction: float, seed: int) -> set[Path]:
+    """The validation episodes, stratified by (task, target): every target with enough
+    episodes is on both sides."""
+    groups = []
+    for path in paths:
+        with EpisodeReader(path) as r:
+            groups.append((r.meta.task, r.meta.target))
+    return {paths[i] for i in stratified_val(groups, val_fraction, seed)}
+
+
 def sample_frames(paths: list[Path], frames: int, val_fraction: float, seed: int
                   ) -> list[FrameRef]:
-    """~`frames` frames evenly over episodes and time; whole episodes go to "val" (at
-    least one, unless there is only one episode)."""
-    order = np.random.default_rng(seed).permutation(len(paths))
-    n_val = max(1, int(round(val_fraction * len(paths)))) if len(paths) > 1 else 0
-    val = {paths[i] for i in order[:n_val]}
+    """~`frames` frames evenly over episodes and time; whole episodes go to "val"
+    (`split_episodes`)."""
+    val = split_episodes(paths, val_fraction, seed)
     per_episode = max(1, frames // len(paths))
     refs = []
     for path in paths:

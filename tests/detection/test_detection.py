@@ -124,3 +124,18 @@ def test_bad_inputs_name_the_problem(tmp_path: Path) -> None:
         DetectorTrainConfig(data=empty, model="yolo11n.pt")
     with pytest.raises(ConfigError, match="at least 2 episodes"):
         export_yolo_dataset(ExportConfig(dirs=(tmp_path,), out=tmp_path / "y"))
+
+
+def test_validation_split_is_stratified_by_target() -> None:
+    from robograsp.detection.export import stratified_val
+
+    groups = [f"target{i % 5}" for i in range(50)]  # collect's round-robin schedule
+    for seed in range(5):
+        val = stratified_val(groups, 0.2, seed)
+        assert len(val) == 10
+        assert sorted(groups[i] for i in val) == sorted([f"target{k}" for k in range(5)] * 2)
+    groups = ["a"] * 6 + ["b"] * 2 + ["c"]  # a target with one episode stays in training
+    for seed in range(5):
+        val = stratified_val(groups, 0.2, seed)
+        assert len(val) == 2 and 8 not in val and any(groups[i] == "a" for i in val)
+    assert stratified_val(["a"], 0.2, 0) == set()
