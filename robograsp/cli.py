@@ -13,6 +13,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from robograsp.errors import RoboGraspError
+from robograsp.nodes.cli import add_node_commands
+from robograsp.policies.cli import add_policy_commands
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -194,6 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true")
     i.set_defaults(handler=_cmd_dataset_info)
     _add_detector(sub)
+    add_node_commands(sub)
+    add_policy_commands(sub)
     return parser
 
 

@@ -1,0 +1,175 @@
+"""Policy and training configuration, and the three presets of `robograsp train`.
+
+DP and RoboGrasp share one `PolicyConfig`; they differ only by `use_grasp_box`, so the
+ablation compares two models that are identical except for the grasp-box input.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+from robograsp.errors import ConfigError, unknown_choice
+
+POLICY_TYPES = ("dp", "robograsp")
+BACKBONES = ("small", "resnet18", "resnet34")
+BOX_SOURCES = ("pred", "gt", "auto")
+PRESETS = ("quick", "cpu", "paper")
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """The model. Sizes are in pixels (images) and feature channels (everything else).
+
+    image_size: (H, W) every camera image is resized to; crop_size: (H, W) of the random crop
+        in training and the centre crop at inference (DP's crop augmentation).
+    backbone: per-camera image encoder; `small` is a 4-stage GroupNorm CNN for CPUs,
+        `resnet18`/`resnet34` are torchvision ResNets (weights=None) with GroupNorm.
+    fpn_channels: channels of each feature-pyramid level; every level is pooled with a
+        spatial softmax into `keypoints` 2-D points.
+    n_obs_steps / horizon / n_action_steps: observation history, predicted actions, and how
+        many of them act() returns (the executed prefix).
+    box_source: where the grasp box comes from in training: `pred` (detector labels, as the
+        paper trains), `gt` (simulation ground truth), `auto` (pred when present, else gt).
+        Prompted tasks always use the episode's prompt box.
+    box_dropout: probability of training a sample with "no box" (confidence 0), so the
+        policy degrades gracefully when the detector misses.
+    """
+
+    policy: str = "robograsp"
+    cameras: tuple[str, ...] = ("front", "wrist")
+    image_size: tuple[int, int] = (72, 96)
+    crop_size: tuple[int, int] = (64, 88)
+    backbone: str = "small"
+    backbone_width: int = 32
+    fpn_channels: int = 64
+    keypoints: int = 32
+    n_obs_steps: int = 2
+    horizon: int = 16
+    n_action_steps: int = 8
+    n_emb: int = 128
+    n_head: int = 4
+    n_layer: int = 4
+    n_cond_layers: int = 1
+    p_drop_emb: float = 0.0
+    p_drop_attn: float = 0.1
+    box_emb: int = 32
+    box_source: str = "auto"
+    box_dropout: float = 0.1
+    num_train_timesteps: int = 100
+    num_inference_steps: int = 10
+
+    @property
+    def use_grasp_box(self) -> bool:
+        return self.policy == "robograsp"
+
+    def __post_init__(self) -> None:
+        if self.policy not in POLICY_TYPES:
+            raise ConfigError(unknown_choice("policy", self.policy, POLICY_TYPES))
+        if self.backbone not in BACKBONES:
+            raise ConfigError(unknown_choice("backbone", self.backbone, BACKBONES))
+        if self.box_source not in BOX_SOURCES:
+            raise ConfigError(unknown_choice("box_source", self.box_source, BOX_SOURCES))
+        if not self.cameras:
+            raise ConfigError("cameras: at least one camera is needed")
+        for name, (h, w) in (("image_size", self.image_size), ("crop_size", self.crop_size)):
+            if h < 16 or w < 16:
+                raise ConfigError(f"{name} must be at least 16x16 px, got {h}x{w}")
+        if self.crop_size[0] > self.image_size[0] or self.crop_size[1] > self.image_size[1]:
+            raise ConfigError(f"crop_size {self.crop_size} is larger than image_size "
+                              f"{self.image_size}")
+        if self.n_obs_steps < 1:
+            raise ConfigError(f"n_obs_steps must be >= 1, got {self.n_obs_steps}")
+        if not 1 <= self.n_action_steps <= self.horizon - self.n_obs_steps + 1:
+            raise ConfigError(
+                f"n_action_steps must be in 1..horizon-n_obs_steps+1 "
+                f"(= {self.horizon - self.n_obs_steps + 1}), got {self.n_action_steps}")
+        if self.n_emb % self.n_head:
+            raise ConfigError(f"n_emb ({self.n_emb}) must be divisible by n_head "
+                              f"({self.n_head})")
+        if not 0.0 <= self.box_dropout < 1.0:
+            raise ConfigError(f"box_dropout must be in [0, 1), got {self.box_dropout}")
+        if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
+            raise ConfigError("num_inference_steps must be in 1..num_train_timesteps")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The optimisation. lr follows a cosine schedule after `warmup_steps` of linear warmup;
+    EMA decay warms up as in Diffusion Policy (power 0.75) up to `ema_max_decay`."""
+
+    steps: int = 3000
+    batch_size: int = 64
+    lr: float = 3e-4
+    weight_decay: float = 1e-3
+    warmup_steps: int = 200
+    ema_power: float = 0.75
+    ema_max_decay: float = 0.9999
+    checkpoint_every: int = 1000
+    log_every: int = 10
+    seed: int = 0
+    num_threads: int = 0  # 0: torch's default
+
+    def __post_init__(self) -> None:
+        if self.steps < 1:
+            raise ConfigError(f"--steps must be >= 1, got {self.steps}")
+        if self.batch_size < 1:
+            raise ConfigError(f"batch_size must be >= 1, got {self.batch_size}")
+        if self.lr <= 0:
+            raise ConfigError(f"lr must be > 0, got {self.lr}")
+        if self.checkpoint_every < 1 or self.log_every < 1:
+            raise ConfigError("checkpoint_every and log_every must be >= 1")
+
+
+@dataclass(frozen=True)
+class Preset:
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+def preset(name: str, policy: str) -> Preset:
+    """The named preset for `policy` ("dp" or "robograsp"). Sizes of `cpu` are measured in
+    docs/benchmarks.md (`python -m benchmarks.run policy`)."""
+    if name == "quick":
+        # CI smoke: seconds, not a useful policy.
+        p = PolicyConfig(policy=policy, image_size=(40, 52), crop_size=(36, 48),
+                         backbone_width=8, fpn_channels=16, keypoints=8, n_emb=64, n_head=4,
+                         n_layer=2, n_cond_layers=1, box_emb=16, num_inference_steps=8,
+                         p_drop_attn=0.0)
+        t = TrainConfig(steps=60, batch_size=16, lr=2e-3, warmup_steps=10,
+                        checkpoint_every=30, log_every=5)
+    elif name == "cpu":
+        p = PolicyConfig(policy=policy)
+        t = TrainConfig()
+    elif name == "paper":
+        # The paper's sizes: ResNet34 FPN encoders, 2 obs / 16 actions, n_emb 256, 8 layers.
+        p = PolicyConfig(policy=policy, image_size=(120, 160), crop_size=(108, 144),
+                         backbone="resnet34", fpn_channels=128, keypoints=64, n_emb=256,
+                         n_head=4, n_layer=8, n_cond_layers=2, p_drop_attn=0.3, box_emb=64,
+                         num_inference_steps=16)
+        t = TrainConfig(steps=100_000, batch_size=64, lr=1e-4, warmup_steps=1000,
+                        checkpoint_every=5000, log_every=50)
+    else:
+        raise ConfigError(unknown_choice("preset", name, PRESETS))
+    return Preset(p, t)
+
+
+def config_to_dict(cfg: Any) -> dict[str, Any]:
+    return asdict(cfg)
+
+
+def config_from_dict(cls: type, data: dict[str, Any], where: str) -> Any:
+    """Rebuild a config dataclass from a checkpoint's dict; unknown keys are an error that
+    names `where` (the checkpoint), so an incompatible checkpoint fails clearly."""
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(f"{where}: unknown {cls.__name__} field(s) {unknown} "
+                          "(checkpoint from a newer RoboGrasp?)")
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+    return cls(**values)
+
+
+def with_overrides(cfg: Any, **overrides: Any) -> Any:
+    """`cfg` with the non-None overrides applied."""
+    return replace(cfg, **{k: v for k, v in overrides.items() if v is not None})

@@ -1,0 +1,191 @@
+"""Recorded episodes -> training windows for the diffusion policies.
+
+Every episode is decoded once into memory at the policy's image size. A sample at step t
+holds observations t-To+1 .. t (clamped at the episode start) and actions t-To+1 ..
+t-To+H (padded with the first / last action), Diffusion Policy's windowing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from robograsp.data import schema
+from robograsp.data.reader import EpisodeReader
+from robograsp.errors import ConfigError, EpisodeError
+from robograsp.policies.config import PolicyConfig
+from robograsp.policies.features import (box_feature_dim, box_features, center_crop, low_dim,
+                                         random_crop, resize_image)
+from robograsp.policies.normalizer import MinMaxNormalizer
+
+
+class DatasetError(ConfigError):
+    """The training data is missing, empty or inconsistent."""
+
+
+def find_episodes(dirs: Sequence[str | Path]) -> list[Path]:
+    """Every episode file under `dirs` (searched recursively), sorted; errors if none."""
+    paths: list[Path] = []
+    for d in dirs:
+        d = Path(d)
+        if d.is_file() and d.suffix == schema.FILE_SUFFIX:
+            paths.append(d)
+        elif d.is_dir():
+            paths.extend(sorted(d.rglob(f"*{schema.FILE_SUFFIX}")))
+        else:
+            raise DatasetError(f"--data {d}: no such file or folder")
+    if not paths:
+        raise DatasetError(f"--data {', '.join(map(str, dirs))}: no {schema.FILE_SUFFIX} "
+                           "episodes found (record some with `robograsp collect` or the app)")
+    return sorted(set(paths))
+
+
+@dataclass
+class EpisodeArrays:
+    path: Path
+    images: dict[str, np.ndarray]  # camera -> (T, 3, h, w) uint8
+    low_dim: np.ndarray  # (T, 4)
+    boxes: np.ndarray  # (T, box_feature_dim)
+    actions: np.ndarray  # (T, A)
+
+    def __len__(self) -> int:
+        return int(self.actions.shape[0])
+
+
+def _episode_box(reader: EpisodeReader, source: str) -> np.ndarray:
+    """The (T, 6) grasp boxes a policy trains with, per `source` (see PolicyConfig)."""
+    t = len(reader)
+    if reader.meta.prompt_box is not None:
+        # Prompted tasks: the operator's box is the input for the whole episode.
+        return np.tile(np.asarray(reader.meta.prompt_box, dtype=np.float64), (t, 1))
+    if source in ("pred", "auto") and reader.has(schema.GRASP_BOX_PRED):
+        return reader.array(schema.GRASP_BOX_PRED)
+    if source == "pred":
+        raise EpisodeError(reader.path, f"no {schema.GRASP_BOX_PRED} (run `robograsp "
+                           "detector label` first, or train with box_source gt/auto)")
+    return reader.array(schema.GRASP_BOX)
+
+
+class PolicyDataset:
+    """All training windows of a set of episodes, held in memory."""
+
+    def __init__(self, paths: Sequence[Path], cfg: PolicyConfig, *,
+                 successful_only: bool = True, progress: bool | None = None) -> None:
+        self.cfg = cfg
+        show = sys.stderr.isatty() if progress is None else progress
+        self.episodes: list[EpisodeArrays] = []
+        self.class_names: list[str] = []
+        self.action_layout: tuple[str, ...] | None = None
+        fingerprint = hashlib.sha256()
+        skipped = 0
+        metas = []
+        for path in tqdm(paths, desc="load episodes", unit="ep", disable=not show):
+            with EpisodeReader(path) as reader:
+                meta = reader.meta
+                if successful_only and not meta.success:
+                    skipped += 1
+                    continue
+                self._check_consistent(reader)
+                for name in meta.class_names:
+                    if name not in self.class_names:
+                        self.class_names.append(name)
+                metas.append((reader.path, meta.class_names))
+                self.episodes.append(self._load(reader))
+                fingerprint.update(f"{path.name}:{len(reader)}:{meta.created};".encode())
+        if not self.episodes:
+            raise DatasetError(f"none of the {len(paths)} episodes is usable "
+                               f"({skipped} unsuccessful; pass successful_only=False / "
+                               "--include-failures to train on them)")
+        self.skipped = skipped
+        self.fingerprint = fingerprint.hexdigest()[:16]
+        # Boxes were loaded as raw 6-vectors; map class ids into the shared vocabulary now
+        # that it is complete.
+        for ep, (_, names) in zip(self.episodes, metas):
+            index = [self.class_names.index(n) for n in names]
+            ep.boxes = box_features(ep.boxes, index, len(self.class_names))
+        self.low_dim_normalizer = MinMaxNormalizer.fit(
+            np.concatenate([e.low_dim for e in self.episodes]))
+        self.action_normalizer = MinMaxNormalizer.fit(
+            np.concatenate([e.actions for e in self.episodes]))
+        self._index = np.array([(e, t) for e, ep in enumerate(self.episodes)
+                                for t in range(len(ep))], dtype=np.int64)
+
+    def _check_consistent(self, reader: EpisodeReader) -> None:
+        meta = reader.meta
+        missing = [c for c in self.cfg.cameras if c not in reader.camera_names]
+        if missing:
+            raise EpisodeError(reader.path, f"has cameras {list(reader.camera_names)}, the "
+                               f"policy needs {list(self.cfg.cameras)} (missing {missing})")
+        if self.action_layout is None:
+            self.action_layout = tuple(meta.action_layout)
+        elif tuple(meta.action_layout) != self.action_layout:
+            raise EpisodeError(reader.path, f"action_layout {list(meta.action_layout)} differs "
+                               f"from the other episodes' {list(self.action_layout)}")
+        if len(reader) < 2:
+            raise EpisodeError(reader.path, f"only {len(reader)} step(s); need at least 2")
+
+    def _load(self, reader: EpisodeReader) -> EpisodeArrays:
+        images = {c: np.stack([resize_image(im, self.cfg.image_size)
+                               for im in reader.images(c)]) for c in self.cfg.cameras}
+        actions = reader.array(schema.ACTION).astype(np.float32)
+        return EpisodeArrays(
+            path=reader.path, images=images,
+            low_dim=low_dim(reader.array(schema.EE_POSE), reader.array(schema.GRIPPER)),
+            boxes=_episode_box(reader, self.cfg.box_source), actions=actions)
+
+    def __len__(self) -> int:
+        return int(self._index.shape[0])
+
+    @property
+    def box_dim(self) -> int:
+        return box_feature_dim(len(self.class_names))
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.episodes[0].actions.shape[1])
+
+    def _window(self, t: int, n: int, start: int, length: int) -> np.ndarray:
+        return np.clip(np.arange(start, start + length) + t, 0, n - 1)
+
+    def batch(self, indices: Sequence[int], generator: torch.Generator,
+              train: bool = True) -> dict[str, torch.Tensor | dict[str, torch.Tensor]]:
+        """Samples `indices` (into 0..len-1) as model inputs: images {camera: (B, To, 3,
+        h, w) float [0, 1], randomly cropped}, low_dim (B, To, 4) and action (B, H, A)
+        normalised to [-1, 1], box (B, To, box_dim) with box dropout applied."""
+        cfg = self.cfg
+        to, horizon = cfg.n_obs_steps, cfg.horizon
+        images: dict[str, list[np.ndarray]] = {c: [] for c in cfg.cameras}
+        lows, boxes, actions = [], [], []
+        for i in indices:
+            e, t = self._index[i]
+            ep = self.episodes[e]
+            n = len(ep)
+            obs_t = self._window(t, n, -(to - 1), to)
+            act_t = self._window(t, n, -(to - 1), horizon)
+            for c in cfg.cameras:
+                images[c].append(ep.images[c][obs_t])
+            lows.append(ep.low_dim[obs_t])
+            boxes.append(ep.boxes[obs_t])
+            actions.append(ep.actions[act_t])
+        box = torch.from_numpy(np.stack(boxes))
+        if train and cfg.box_dropout > 0:
+            drop = torch.rand(box.shape[0], generator=generator) < cfg.box_dropout
+            box[drop] = 0.0
+        out_images = {}
+        for c in cfg.cameras:
+            im = torch.from_numpy(np.stack(images[c])).float().div_(255.0)
+            out_images[c] = random_crop(im, cfg.crop_size, generator) if train \
+                else center_crop(im, cfg.crop_size)
+        return {
+            "images": out_images,
+            "low_dim": self.low_dim_normalizer.normalize(torch.from_numpy(np.stack(lows))),
+            "box": box,
+            "action": self.action_normalizer.normalize(torch.from_numpy(np.stack(actions))),
+        }

@@ -1,0 +1,75 @@
+"""The diffusion policy network: observation encoder + diffusion transformer + DDIM.
+
+DP and RoboGrasp are this one class; `cfg.use_grasp_box` adds the box projection and
+nothing else (tests/policies checks the two parameter sets).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from diffusers import DDIMScheduler
+from torch import nn
+
+from robograsp.policies.config import PolicyConfig
+from robograsp.policies.encoders import ObservationEncoder
+from robograsp.policies.transformer import TransformerForDiffusion
+
+
+def make_scheduler(cfg: PolicyConfig) -> DDIMScheduler:
+    # squaredcos_cap_v2 = the cosine schedule; epsilon prediction; samples clipped to the
+    # normalised action range [-1, 1].
+    return DDIMScheduler(num_train_timesteps=cfg.num_train_timesteps,
+                         beta_schedule="squaredcos_cap_v2", clip_sample=True,
+                         set_alpha_to_one=True, steps_offset=0, prediction_type="epsilon")
+
+
+class DiffusionPolicyModel(nn.Module):
+    def __init__(self, cfg: PolicyConfig, box_dim: int, action_dim: int,
+                 backbone_weights: Path | None = None) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.action_dim = action_dim
+        self.obs_encoder = ObservationEncoder(cfg, box_dim, backbone_weights)
+        self.noise_net = TransformerForDiffusion(
+            action_dim=action_dim, horizon=cfg.horizon, n_obs_steps=cfg.n_obs_steps,
+            n_emb=cfg.n_emb, n_head=cfg.n_head, n_layer=cfg.n_layer,
+            n_cond_layers=cfg.n_cond_layers, p_drop_emb=cfg.p_drop_emb,
+            p_drop_attn=cfg.p_drop_attn)
+        self.scheduler = make_scheduler(cfg)
+
+    def encode(self, batch: dict) -> torch.Tensor:
+        return self.obs_encoder(batch["images"], batch["low_dim"],
+                                batch["box"] if self.cfg.use_grasp_box else None)
+
+    def forward(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
+        """The epsilon-prediction loss of one normalised batch (DatasetBatch layout)."""
+        actions = batch["action"]
+        tokens = self.encode(batch)
+        noise = torch.randn(actions.shape, generator=generator, device=actions.device,
+                            dtype=actions.dtype)
+        t = torch.randint(0, self.scheduler.config.num_train_timesteps, (actions.shape[0],),
+                          generator=generator, device=actions.device)
+        noisy = self.scheduler.add_noise(actions, noise, t)
+        return F.mse_loss(self.noise_net(noisy, t, tokens), noise)
+
+    @torch.no_grad()
+    def sample(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
+        """DDIM-sample (B, H, A) normalised actions conditioned on the observations."""
+        tokens = self.encode(batch)
+        b = tokens.shape[0]
+        x = torch.randn((b, self.cfg.horizon, self.action_dim), generator=generator,
+                        device=tokens.device, dtype=tokens.dtype)
+        # A scheduler per call: DDIMScheduler keeps the inference timesteps as state.
+        scheduler = make_scheduler(self.cfg)
+        scheduler.set_timesteps(self.cfg.num_inference_steps, device=tokens.device)
+        for t in scheduler.timesteps:
+            eps = self.noise_net(x, t.expand(b), tokens)
+            x = scheduler.step(eps, t, x, generator=generator).prev_sample
+        return x
+
+
+def count_parameters(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())

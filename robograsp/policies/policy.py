@@ -1,0 +1,126 @@
+"""The run-time Policy API, used by evaluation and the app.
+
+    policy = Policy.load("runs/pick_big_rg")       # a run folder or a .pt file
+    policy.reset()                                 # at the start of every rollout
+    chunk = policy.act(PolicyObservation(...))     # (n_action_steps, A) in robot units
+
+act() keeps the last `n_obs_steps` observations (repeating the first one at the start of a
+rollout, as training pads), runs the EMA weights and returns the executed prefix of the
+predicted horizon, already un-normalised: for the twin's layout, tool x, y, z [m] in the
+base frame and the gripper command in [0, 1].
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from robograsp.data.schema import NO_BOX
+from robograsp.errors import ConfigError
+from robograsp.policies import checkpoint
+from robograsp.policies.config import PolicyConfig, config_from_dict
+from robograsp.policies.features import box_features, center_crop, low_dim, resize_image
+from robograsp.policies.model import DiffusionPolicyModel
+from robograsp.policies.normalizer import MinMaxNormalizer
+
+
+@dataclass(frozen=True)
+class PolicyObservation:
+    """One step. images: camera -> (H, W, 3) uint8 RGB; ee_pose (7,) tool pose in the base
+    frame; gripper: closure 0..1; grasp_box: (6,) GRASP_BOX_FIELDS with the class id in
+    `class_names` (the policy's vocabulary unless given), or None for no box."""
+
+    images: dict[str, np.ndarray]
+    ee_pose: np.ndarray
+    gripper: float
+    grasp_box: np.ndarray | None = None
+    class_names: tuple[str, ...] | None = None
+
+
+class Policy:
+    def __init__(self, state: dict, device: str | torch.device = "cpu",
+                 seed: int = 0) -> None:
+        where = state.get("path", "checkpoint")
+        self.config: PolicyConfig = config_from_dict(PolicyConfig, state["policy_config"], where)
+        self.class_names: list[str] = list(state["class_names"])
+        self.action_layout: list[str] = list(state["action_layout"])
+        self.step: int = int(state["step"])
+        self.path = where
+        self.device = torch.device(device)
+        self.model = DiffusionPolicyModel(self.config, int(state["box_dim"]),
+                                          int(state["action_dim"]))
+        self.model.load_state_dict(state["ema"]["model"])
+        self.model.to(self.device).eval()
+        self.action_normalizer = MinMaxNormalizer.from_state_dict(state["normalizers"]["action"])
+        self.low_dim_normalizer = MinMaxNormalizer.from_state_dict(
+            state["normalizers"]["low_dim"])
+        self._seed = seed
+        self._history: deque[dict] = deque(maxlen=self.config.n_obs_steps)
+        self._generator = torch.Generator(self.device)
+        self.reset()
+
+    @classmethod
+    def load(cls, path: str | Path, device: str | torch.device = "cpu",
+             expect_policy: str | None = None, seed: int = 0) -> Policy:
+        return cls(checkpoint.load(path, expect_policy, map_location=device), device, seed)
+
+    @property
+    def kind(self) -> str:
+        return self.config.policy
+
+    @property
+    def n_action_steps(self) -> int:
+        return self.config.n_action_steps
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the observation history; reseed the sampler (rollouts are repeatable)."""
+        self._history.clear()
+        self._generator.manual_seed(self._seed if seed is None else seed)
+
+    def _features(self, obs: PolicyObservation) -> dict:
+        cfg = self.config
+        missing = [c for c in cfg.cameras if c not in obs.images]
+        if missing:
+            raise ConfigError(f"policy {self.path} needs cameras {list(cfg.cameras)}; the "
+                              f"observation lacks {missing}")
+        images = {c: torch.from_numpy(resize_image(obs.images[c], cfg.image_size))
+                  for c in cfg.cameras}
+        box = np.array(NO_BOX if obs.grasp_box is None else obs.grasp_box, dtype=np.float64)
+        if box[5] > 0 and obs.class_names is not None:
+            name = obs.class_names[int(round(box[0]))]
+            # A class this policy never saw is "no box" to it, not a random one-hot.
+            box = np.array(NO_BOX) if name not in self.class_names else \
+                np.array([self.class_names.index(name), *box[1:]])
+        n = len(self.class_names)
+        return {"images": images, "low_dim": low_dim(obs.ee_pose, obs.gripper),
+                "box": box_features(box, range(n), n)}
+
+    @torch.no_grad()
+    def act(self, obs: PolicyObservation) -> np.ndarray:
+        """(n_action_steps, A) actions to execute from now on, in robot units."""
+        feats = self._features(obs)
+        if not self._history:
+            for _ in range(self.config.n_obs_steps - 1):
+                self._history.append(feats)
+        self._history.append(feats)
+        return self.predict_horizon()[self.config.n_obs_steps - 1:][:self.n_action_steps]
+
+    @torch.no_grad()
+    def predict_horizon(self) -> np.ndarray:
+        """The whole predicted horizon (H, A) for the current history (for plotting)."""
+        cfg = self.config
+        hist = list(self._history)
+        images = {c: center_crop(torch.stack([h["images"][c] for h in hist]).float()
+                                 .div_(255.0), cfg.crop_size)[None].to(self.device)
+                  for c in cfg.cameras}
+        low = torch.from_numpy(np.stack([h["low_dim"] for h in hist]))[None]
+        box = torch.from_numpy(np.stack([h["box"] for h in hist]))[None]
+        batch = {"images": images,
+                 "low_dim": self.low_dim_normalizer.normalize(low).float().to(self.device),
+                 "box": box.to(self.device)}
+        actions = self.model.sample(batch, self._generator)[0]
+        return self.action_normalizer.unnormalize(actions.double().cpu()).numpy()

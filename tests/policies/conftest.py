@@ -1,0 +1,26 @@
+"""Episodes for the policy tests: real expert demonstrations recorded in the twin."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from robograsp.collect import CollectConfig, collect
+
+
+@pytest.fixture(scope="session")
+def pick_big_episodes(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Four PickBig demonstrations (two placements left of the gripper, two right)."""
+    out = tmp_path_factory.mktemp("pick_big")
+    collect(CollectConfig(task="pick_big", episodes=4, out=out, seed=3), progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def two_episodes(pick_big_episodes: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The first two of them (one left, one right), for the overfitting test."""
+    out = tmp_path_factory.mktemp("two")
+    for path in sorted(pick_big_episodes.glob("*.hdf5"))[:2]:
+        (out / path.name).write_bytes(path.read_bytes())
+    return out

@@ -1,0 +1,119 @@
+"""The policy network: the DP / RoboGrasp difference, masking, shapes, normalisation."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from robograsp.errors import ConfigError
+from robograsp.policies.config import PolicyConfig, preset
+from robograsp.policies.features import box_feature_dim, box_features
+from robograsp.policies.model import DiffusionPolicyModel
+from robograsp.policies.normalizer import MinMaxNormalizer
+
+BOX_DIM = box_feature_dim(2)
+
+
+def _model(policy: str, **overrides: object) -> DiffusionPolicyModel:
+    torch.manual_seed(0)
+    cfg = replace(preset("quick", policy).policy, p_drop_attn=0.0, **overrides)
+    return DiffusionPolicyModel(cfg, BOX_DIM, action_dim=4).eval()
+
+
+def _batch(cfg: PolicyConfig, b: int = 3, seed: int = 0) -> dict:
+    g = torch.Generator().manual_seed(seed)
+    h, w = cfg.crop_size
+    to = cfg.n_obs_steps
+    return {"images": {c: torch.rand(b, to, 3, h, w, generator=g) for c in cfg.cameras},
+            "low_dim": torch.rand(b, to, 4, generator=g) * 2 - 1,
+            "box": torch.rand(b, to, BOX_DIM, generator=g),
+            "action": torch.rand(b, cfg.horizon, 4, generator=g) * 2 - 1}
+
+
+def test_dp_and_robograsp_differ_only_by_the_grasp_box_projection() -> None:
+    dp = dict(_model("dp").named_parameters())
+    rg = dict(_model("robograsp").named_parameters())
+    assert set(dp) < set(rg)
+    extra = set(rg) - set(dp)
+    assert extra and all(name.startswith("obs_encoder.box_encoder.") for name in extra)
+    assert all(dp[name].shape == rg[name].shape for name in dp)
+
+
+def test_only_robograsp_reads_the_box() -> None:
+    for policy, reads in (("dp", False), ("robograsp", True)):
+        model = _model(policy)
+        batch = _batch(model.cfg)
+        other = {**batch, "box": torch.zeros_like(batch["box"])}
+        a = model.sample(batch, torch.Generator().manual_seed(1))
+        b = model.sample(other, torch.Generator().manual_seed(1))
+        assert a.shape == (3, model.cfg.horizon, 4)
+        assert (not torch.allclose(a, b)) == reads, policy
+
+
+def test_actions_never_see_the_future() -> None:
+    """Action i (at time i - To + 1) sees neither later action tokens nor observations
+    after its own time, through self-attention, cross-attention or the obs encoder."""
+    model = _model("robograsp")
+    net, cfg = model.noise_net, model.cfg
+    batch = _batch(cfg)
+    tokens = model.encode(batch)
+    x = torch.randn(3, cfg.horizon, 4)
+    t = torch.full((3,), 10)
+    base = net(x, t, tokens)
+    x2 = x.clone()
+    x2[:, 5:] += 1.0
+    changed = net(x2, t, tokens)
+    assert torch.allclose(base[:, :5], changed[:, :5], atol=1e-6)
+    assert not torch.allclose(base[:, 5:], changed[:, 5:])
+    tokens2 = tokens.clone()
+    tokens2[:, 1] += 1.0  # the newest observation (time To - 1 = 1)
+    seen = net(x, t, tokens2)
+    assert torch.allclose(base[:, :1], seen[:, :1], atol=1e-6)
+    assert not torch.allclose(base[:, 1:], seen[:, 1:])
+
+
+def test_training_loss_is_a_finite_scalar_with_gradients() -> None:
+    model = _model("robograsp").train()
+    loss = model(_batch(model.cfg), torch.Generator().manual_seed(0))
+    assert loss.ndim == 0 and torch.isfinite(loss)
+    loss.backward()
+    grads = [p.grad for p in model.obs_encoder.box_encoder.parameters()]
+    assert all(g is not None and g.abs().sum() > 0 for g in grads)
+
+
+def test_normalizer_round_trip_and_range() -> None:
+    rng = np.random.default_rng(0)
+    data = rng.uniform([-0.2, 0.0, 0.3], [0.5, 0.0, 0.9], size=(200, 3))  # dim 1 constant
+    norm = MinMaxNormalizer.fit(data)
+    y = norm.normalize(data)
+    assert y[:, [0, 2]].min() == pytest.approx(-1.0) and y[:, [0, 2]].max() == pytest.approx(1.0)
+    assert np.allclose(y[:, 1], 0.0)
+    assert np.allclose(norm.unnormalize(y), data)
+    again = MinMaxNormalizer.from_state_dict(norm.state_dict())
+    t = torch.from_numpy(data)
+    assert torch.allclose(again.unnormalize(again.normalize(t)), t)
+    with pytest.raises(ConfigError, match="NaN"):
+        MinMaxNormalizer.fit(np.array([[np.nan, 1.0]]))
+
+
+def test_box_features_encode_no_box_as_zeros_and_map_classes() -> None:
+    boxes = np.array([[1, 0.5, 0.4, 0.1, 0.2, 0.9],   # episode class 1
+                      [0, 0.0, 0.0, 0.0, 0.0, 0.0]])  # no box
+    feats = box_features(boxes, class_index=[2, 0], n_classes=3)  # episode 1 -> vocab 0
+    assert feats.shape == (2, box_feature_dim(3))
+    assert feats[0].tolist() == pytest.approx([1, 0, 0, 0.5, 0.4, 0.1, 0.2, 1])
+    assert not feats[1].any()
+
+
+def test_config_rejects_bad_values_by_name() -> None:
+    with pytest.raises(ConfigError, match="policy"):
+        PolicyConfig(policy="act")
+    with pytest.raises(ConfigError, match="crop_size"):
+        PolicyConfig(image_size=(64, 64), crop_size=(72, 72))
+    with pytest.raises(ConfigError, match="n_action_steps"):
+        PolicyConfig(horizon=8, n_action_steps=9)
+    with pytest.raises(ConfigError, match="preset"):
+        preset("huge", "dp")

@@ -1,0 +1,198 @@
+"""Training on real recorded episodes: overfitting, exact resume, the Policy API, errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from robograsp.data import schema
+from robograsp.data.reader import EpisodeReader
+from robograsp.errors import ConfigError, EpisodeError
+from robograsp.policies import checkpoint
+from robograsp.policies.config import preset
+from robograsp.policies.dataset import DatasetError, PolicyDataset, find_episodes
+from robograsp.policies.policy import Policy, PolicyObservation
+from robograsp.policies.train import read_metrics, train_policy
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _quick(policy: str = "robograsp", **train: object):
+    p = preset("quick", policy)
+    return p.policy, replace(p.train, num_threads=1, **train)
+
+
+def test_dataset_windows_pad_at_the_episode_edges(pick_big_episodes: Path) -> None:
+    cfg, _ = _quick()
+    ds = PolicyDataset(find_episodes([pick_big_episodes]), cfg, progress=False)
+    first = ds.episodes[0]
+    n = len(first)
+    assert len(ds) == sum(len(e) for e in ds.episodes)
+    g = torch.Generator().manual_seed(0)
+    batch = ds.batch([0, n - 1], g, train=False)
+    assert batch["images"]["front"].shape == (2, 2, 3, *cfg.crop_size)
+    start, end = batch["action"][0], batch["action"][1]
+    # Step 0: the missing previous observation repeats the first; actions start at 0.
+    assert torch.equal(batch["low_dim"][0, 0], batch["low_dim"][0, 1])
+    want = ds.action_normalizer.normalize(torch.from_numpy(first.actions[:cfg.horizon - 1]))
+    assert torch.allclose(start[1:], want)
+    # Last step: the horizon runs past the end and repeats the final action.
+    assert torch.allclose(end[1:], end[-1].expand_as(end[1:]))
+    assert batch["action"].abs().max() <= 1.0 + 1e-6
+
+
+def test_resume_continues_exactly(pick_big_episodes: Path, tmp_path: Path) -> None:
+    cfg, tcfg = _quick(steps=12, checkpoint_every=6, log_every=3)
+    straight = train_policy([pick_big_episodes], cfg, tcfg, tmp_path / "straight",
+                            progress=False)
+    half = train_policy([pick_big_episodes], cfg, replace(tcfg, steps=6), tmp_path / "resumed",
+                        progress=False)
+    assert half.steps == 6
+    resumed = train_policy([pick_big_episodes], cfg, tcfg, tmp_path / "resumed", resume=True,
+                           progress=False)
+    assert resumed.steps == 12
+    a = checkpoint.load(straight.checkpoint)
+    b = checkpoint.load(resumed.checkpoint)
+    for key in ("model", "ema"):
+        sa = a[key] if key == "model" else a[key]["model"]
+        sb = b[key] if key == "model" else b[key]["model"]
+        assert sa.keys() == sb.keys()
+        assert all(torch.equal(sa[k], sb[k]) for k in sa), key
+    ma, mb = read_metrics(straight.run_dir), read_metrics(resumed.run_dir)
+    assert [m["step"] for m in mb] == [3, 6, 9, 12]
+    assert [m["loss"] for m in ma] == [m["loss"] for m in mb]
+    assert (tmp_path / "straight" / "checkpoints" / "step_0000006.pt").exists()
+
+
+@pytest.mark.slow
+def test_overfitting_two_demos_reproduces_their_actions(two_episodes: Path,
+                                                        tmp_path: Path) -> None:
+    """A policy trained on two demonstrations (block left / block right) must reach a low
+    loss and, fed the recorded observations, command what the expert commanded: it reads
+    the images (the two episodes start from the same pose) and the gripper timing."""
+    cfg, tcfg = _quick(steps=600, batch_size=32, lr=3e-3, log_every=50,
+                       checkpoint_every=600)
+    cfg = replace(cfg, box_dropout=0.0)
+    result = train_policy([two_episodes], cfg, tcfg, tmp_path / "run", progress=False)
+    losses = [m["loss"] for m in read_metrics(result.run_dir)]
+    assert losses[-1] < 0.1 * losses[0], losses
+    policy = Policy.load(result.checkpoint)
+    pos_err, grip_ok, side_ok = [], [], []
+    for path in find_episodes([two_episodes]):
+        with EpisodeReader(path) as ep:
+            ee, grip = ep.array(schema.EE_POSE), ep.array(schema.GRIPPER)
+            box, action = ep.array(schema.GRASP_BOX), ep.array(schema.ACTION)
+            policy.reset()
+            for t in range(len(ep)):
+                chunk = policy.act(PolicyObservation(
+                    {c: ep.image(c, t) for c in ep.camera_names}, ee[t], float(grip[t, 0]),
+                    box[t]))
+                assert chunk.shape == (cfg.n_action_steps, 4)
+                pos_err.append(np.linalg.norm(chunk[0, :3] - action[t, :3]))
+                grip_ok.append((chunk[0, 3] > 0.5) == (action[t, 3] > 0.5))
+                if abs(action[t, 1]) > 0.05:
+                    side_ok.append(np.sign(chunk[0, 1]) == np.sign(action[t, 1]))
+    assert np.median(pos_err) < 0.03, np.median(pos_err)
+    assert np.mean(grip_ok) > 0.85
+    assert np.mean(side_ok) > 0.95
+
+
+def test_policy_act_is_repeatable_after_reset(pick_big_episodes: Path, tmp_path: Path) -> None:
+    cfg, tcfg = _quick(steps=2)
+    run = train_policy([pick_big_episodes], cfg, tcfg, tmp_path / "run", progress=False)
+    policy = Policy.load(run.run_dir, expect_policy="robograsp")
+    with EpisodeReader(find_episodes([pick_big_episodes])[0]) as ep:
+        obs = PolicyObservation({c: ep.image(c, 0) for c in ep.camera_names},
+                                ep.array(schema.EE_POSE)[0], 0.0, None)
+    first = policy.act(obs)
+    policy.reset()
+    assert np.array_equal(first, policy.act(obs))
+    with pytest.raises(ConfigError, match="wrist"):
+        policy.act(replace(obs, images={"front": obs.images["front"]}))
+
+
+def test_bad_inputs_give_clear_errors(pick_big_episodes: Path, tmp_path: Path) -> None:
+    cfg, tcfg = _quick(steps=2)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(DatasetError, match="no .hdf5 episodes"):
+        train_policy([empty], cfg, tcfg, tmp_path / "r0", progress=False)
+    with pytest.raises(DatasetError, match="no such file or folder"):
+        train_policy([tmp_path / "missing"], cfg, tcfg, tmp_path / "r0", progress=False)
+
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    files = sorted(pick_big_episodes.glob("*.hdf5"))[:2]
+    for f in files:
+        (mixed / f.name).write_bytes(f.read_bytes())
+    odd = mixed / files[1].name
+    with h5py.File(odd, "r+") as h:
+        h.attrs["action_layout"] = json.dumps(["x", "y", "z", "grip"])
+    with pytest.raises(EpisodeError, match="action_layout") as info:
+        train_policy([mixed], cfg, tcfg, tmp_path / "r1", progress=False)
+    assert info.value.path == odd
+
+    run = train_policy([pick_big_episodes], cfg, tcfg, tmp_path / "dp", progress=False)
+    with pytest.raises(checkpoint.CheckpointError, match="already holds a trained run"):
+        train_policy([pick_big_episodes], cfg, tcfg, tmp_path / "dp", progress=False)
+    dp_cfg, _ = _quick("dp")
+    with pytest.raises(checkpoint.CheckpointError, match="'robograsp' policy"):
+        train_policy([pick_big_episodes], dp_cfg, tcfg, tmp_path / "dp", resume=True,
+                     progress=False)
+    with pytest.raises(checkpoint.CheckpointError, match="'dp' was asked"):
+        Policy.load(run.checkpoint, expect_policy="dp")
+    with pytest.raises(checkpoint.CheckpointError, match="no such file"):
+        Policy.load(tmp_path / "nothing.pt")
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(checkpoint.CheckpointError, match="unreadable"):
+        Policy.load(junk)
+
+
+def _cli_env() -> dict[str, str]:
+    return {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
+
+
+def test_cli_trains_and_prints_json(pick_big_episodes: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "robograsp.cli", "train", "--policy", "dp", "--data",
+         str(pick_big_episodes), "--preset", "quick", "--steps", "3", "--out", str(out),
+         "--threads", "1", "--json"], capture_output=True, text=True, env=_cli_env(),
+        timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["steps"] == 3 and result["policy"] == "dp"
+    assert Path(result["checkpoint"]).is_file()
+    bad = subprocess.run(
+        [sys.executable, "-m", "robograsp.cli", "train", "--policy", "dp", "--data",
+         str(tmp_path / "nowhere"), "--preset", "quick"], capture_output=True, text=True,
+        env=_cli_env(), timeout=120)
+    assert bad.returncode == 2 and "nowhere: no such file or folder" in bad.stderr
+
+
+@pytest.mark.slow
+def test_torchrun_trains_on_two_processes(pick_big_episodes: Path, tmp_path: Path) -> None:
+    """DDP through torchrun (gloo on CPU): both ranks step together; rank 0 saves."""
+    out = tmp_path / "ddp"
+    proc = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node",
+         "2", "-m", "robograsp.cli", "train", "--policy", "robograsp", "--data",
+         str(pick_big_episodes), "--preset", "quick", "--steps", "4", "--out", str(out),
+         "--threads", "1", "--device", "cpu", "--json"], capture_output=True, text=True,
+        env=_cli_env(), timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    assert len(lines) == 1  # only rank 0 reports
+    assert json.loads(lines[0])["world_size"] == 2
+    assert json.loads((out / "config.json").read_text())["world_size"] == 2
+    assert Policy.load(out).step == 4
