@@ -41,9 +41,9 @@ class PolicyConfig:
     image_size: tuple[int, int] = (72, 96)
     crop_size: tuple[int, int] = (64, 88)
     backbone: str = "small"
-    backbone_width: int = 32
-    fpn_channels: int = 64
-    keypoints: int = 32
+    backbone_width: int = 16
+    fpn_channels: int = 32
+    keypoints: int = 16
     n_obs_steps: int = 2
     horizon: int = 16
     n_action_steps: int = 8
@@ -98,11 +98,11 @@ class TrainConfig:
     """The optimisation. lr follows a cosine schedule after `warmup_steps` of linear warmup;
     EMA decay warms up as in Diffusion Policy (power 0.75) up to `ema_max_decay`."""
 
-    steps: int = 3000
+    steps: int = 1000
     batch_size: int = 64
-    lr: float = 3e-4
+    lr: float = 1e-3
     weight_decay: float = 1e-3
-    warmup_steps: int = 200
+    warmup_steps: int = 100
     ema_power: float = 0.75
     ema_max_decay: float = 0.9999
     checkpoint_every: int = 1000

@@ -83,6 +83,8 @@ class PolicyDataset:
         self.episodes: list[EpisodeArrays] = []
         self.class_names: list[str] = []
         self.action_layout: tuple[str, ...] | None = None
+        self.fps: float | None = None
+        self.tasks: list[str] = []
         fingerprint = hashlib.sha256()
         skipped = 0
         metas = []
@@ -97,6 +99,8 @@ class PolicyDataset:
                     if name not in self.class_names:
                         self.class_names.append(name)
                 metas.append((reader.path, meta.class_names))
+                if meta.task not in self.tasks:
+                    self.tasks.append(meta.task)
                 self.episodes.append(self._load(reader))
                 fingerprint.update(f"{path.name}:{len(reader)}:{meta.created};".encode())
         if not self.episodes:
@@ -128,6 +132,11 @@ class PolicyDataset:
         elif tuple(meta.action_layout) != self.action_layout:
             raise EpisodeError(reader.path, f"action_layout {list(meta.action_layout)} differs "
                                f"from the other episodes' {list(self.action_layout)}")
+        if self.fps is None:
+            self.fps = float(meta.fps)
+        elif abs(float(meta.fps) - self.fps) > 1e-6:
+            raise EpisodeError(reader.path, f"recorded at {meta.fps} Hz, the other episodes at "
+                               f"{self.fps} Hz; a policy acts at one rate")
         if len(reader) < 2:
             raise EpisodeError(reader.path, f"only {len(reader)} step(s); need at least 2")
 

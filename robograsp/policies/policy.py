@@ -3,8 +3,9 @@
     policy = Policy.load("runs/pick_big_rg")       # a run folder or a .pt file
     policy.reset()                                 # at the start of every rollout
     chunk = policy.act(PolicyObservation(...))     # (n_action_steps, A) in robot units
+    policy.observe(PolicyObservation(...))         # each step while the chunk executes
 
-act() keeps the last `n_obs_steps` observations (repeating the first one at the start of a
+The policy keeps the last `n_obs_steps` observations (repeating the first one at the start of a
 rollout, as training pads), runs the EMA weights and returns the executed prefix of the
 predicted horizon, already un-normalised: for the twin's layout, tool x, y, z [m] in the
 base frame and the gripper command in [0, 1].
@@ -49,6 +50,8 @@ class Policy:
         self.class_names: list[str] = list(state["class_names"])
         self.action_layout: list[str] = list(state["action_layout"])
         self.step: int = int(state["step"])
+        self.fps: float = float(state["fps"])
+        self.tasks: list[str] = list(state["tasks"])
         self.path = where
         self.device = torch.device(device)
         self.model = DiffusionPolicyModel(self.config, int(state["box_dim"]),
@@ -99,14 +102,20 @@ class Policy:
         return {"images": images, "low_dim": low_dim(obs.ee_pose, obs.gripper),
                 "box": box_features(box, range(n), n)}
 
-    @torch.no_grad()
-    def act(self, obs: PolicyObservation) -> np.ndarray:
-        """(n_action_steps, A) actions to execute from now on, in robot units."""
+    def observe(self, obs: PolicyObservation) -> None:
+        """Push one step into the history without planning (while a chunk executes, the
+        history must still advance every control step, as it did in training)."""
         feats = self._features(obs)
         if not self._history:
             for _ in range(self.config.n_obs_steps - 1):
                 self._history.append(feats)
         self._history.append(feats)
+
+    @torch.no_grad()
+    def act(self, obs: PolicyObservation) -> np.ndarray:
+        """Observe `obs` and plan: (n_action_steps, A) actions to execute from now on, in
+        robot units, the first one for the current step."""
+        self.observe(obs)
         return self.predict_horizon()[self.config.n_obs_steps - 1:][:self.n_action_steps]
 
     @torch.no_grad()

@@ -161,7 +161,7 @@ def _train(data: list[Path], policy_cfg: PolicyConfig, train_cfg: TrainConfig, o
         "train_config": config_to_dict(train_cfg), "class_names": dataset.class_names,
         "cameras": list(policy_cfg.cameras), "action_layout": list(dataset.action_layout or ()),
         "low_dim_fields": list(LOW_DIM_FIELDS), "box_dim": dataset.box_dim,
-        "action_dim": dataset.action_dim,
+        "action_dim": dataset.action_dim, "fps": dataset.fps, "tasks": dataset.tasks,
         "data": {"fingerprint": dataset.fingerprint, "episodes": len(dataset.episodes),
                  "samples": len(dataset), "files": [p.name for p in paths],
                  "skipped_unsuccessful": dataset.skipped},

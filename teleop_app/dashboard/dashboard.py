@@ -15,7 +15,7 @@ import viser
 
 from robograsp.errors import RoboGraspError
 from robograsp.tasks.registry import TASKS
-from teleop_app.dashboard.overlay import draw_boxes
+from robograsp.detection.draw import draw_boxes
 from teleop_app.dashboard.replay import EpisodePlayer
 from teleop_app.dashboard.scene_view import TwinSceneView, add_workspace_box
 from teleop_app.timing import FixedRate

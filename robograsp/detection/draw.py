@@ -1,4 +1,4 @@
-"""Grasp boxes drawn on camera images (the dashboard feed and the docs' figures)."""
+"""Grasp boxes drawn on camera images: the dashboard feed, rollout videos, the docs' figures."""
 
 from __future__ import annotations
 

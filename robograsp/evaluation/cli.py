@@ -1,0 +1,45 @@
+"""`robograsp eval`: the closed-loop evaluation command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from robograsp.evaluation.evaluate import DEFAULT_SEED
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from robograsp.evaluation.evaluate import EvalConfig, dump_json, evaluate, print_report
+
+    cfg = EvalConfig(checkpoint=args.checkpoint, task=args.task, episodes=args.episodes,
+                     target=args.target, detector=args.detector, seed=args.seed,
+                     video_dir=args.video, max_seconds=args.max_seconds, device=args.device)
+    result = evaluate(cfg, progress=None if not args.json else False)
+    if args.out is not None:
+        dump_json(result, args.out)
+    if args.json:
+        print(json.dumps(result.to_json()))
+    else:
+        print_report(result)
+    return 0
+
+
+def add_eval_commands(sub: argparse._SubParsersAction) -> None:
+    e = sub.add_parser("eval", help="closed-loop rollouts of a policy in the twin: TSR, GSR",
+                       description="Run N seeded rollouts of a checkpoint; the same --seed "
+                       "gives every model the same placements.")
+    e.add_argument("--checkpoint", required=True, type=Path, help="run folder or .pt file")
+    e.add_argument("--task", required=True, choices=["pick_big", "pick_cup", "pick_goods"])
+    e.add_argument("--target", default=None, help="one target (default: all, round-robin)")
+    e.add_argument("--episodes", type=int, default=10)
+    e.add_argument("--detector", type=Path, default=None,
+                   help="YOLO weights for RoboGrasp's live grasp box (default: the "
+                   "simulator's ground-truth box; PickGoods uses the prompt box)")
+    e.add_argument("--seed", type=int, default=DEFAULT_SEED)
+    e.add_argument("--video", type=Path, default=None, help="folder for one MP4 per rollout")
+    e.add_argument("--max-seconds", type=float, default=15.0, help="time limit per rollout")
+    e.add_argument("--device", default="cpu")
+    e.add_argument("--out", type=Path, default=None, help="also write the JSON report here")
+    e.add_argument("--json", action="store_true", help="print a final JSON line")
+    e.set_defaults(handler=_cmd_eval)

@@ -1,0 +1,194 @@
+"""`robograsp eval`: N seeded closed-loop rollouts of a checkpoint in the twin.
+
+Placements are a function of (seed, rollout index) only, as `collect` draws them, so every
+model evaluated with the same --seed meets the same object positions (the paper's testing
+standardisation). Each rollout gets a fresh twin; a rollout that raises is reported with
+its error and counted as a failure, and the run goes on.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from robograsp.collect import ACTION_LAYOUT
+from robograsp.control.ik import IKController
+from robograsp.detection.detector import GraspDetector
+from robograsp.errors import ConfigError
+from robograsp.evaluation.rollout import RolloutResult, run_rollout
+from robograsp.evaluation.video import annotate, write_video
+from robograsp.policies.policy import Policy
+from robograsp.sim.robot_spec import load_robot_spec
+from robograsp.sim.scene import SceneConfig
+from robograsp.sim.twin import Twin
+from robograsp.tasks.registry import get_task
+
+# Evaluation placements are drawn from a seed range the collectors do not use by default.
+DEFAULT_SEED = 1000
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    checkpoint: Path
+    task: str
+    episodes: int = 10
+    target: str | None = None
+    detector: Path | None = None
+    seed: int = DEFAULT_SEED
+    video_dir: Path | None = None
+    max_seconds: float = 15.0
+    robot: str = "rg6"
+    device: str = "cpu"
+    scene: SceneConfig = field(default_factory=SceneConfig)
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ConfigError(f"--episodes must be >= 1, got {self.episodes}")
+        task = get_task(self.task)
+        if self.target is not None:
+            task.target(self.target)
+
+
+@dataclass
+class TargetReport:
+    episodes: int = 0
+    successes: int = 0
+    grasp_attempts: int = 0
+    grasp_successes: int = 0
+    errors: int = 0
+    durations: list[float] = field(default_factory=list)
+
+    @property
+    def tsr(self) -> float:
+        return 100.0 * self.successes / self.episodes if self.episodes else 0.0
+
+    @property
+    def gsr(self) -> float:
+        """Successful grasps / grasp attempts, in percent (the paper's definition)."""
+        return 100.0 * self.grasp_successes / self.grasp_attempts if self.grasp_attempts \
+            else 0.0
+
+    def to_json(self) -> dict[str, float | int]:
+        return {"tsr": self.tsr, "gsr": self.gsr, "episodes": self.episodes,
+                "successes": self.successes, "attempts": self.grasp_attempts,
+                "grasp_successes": self.grasp_successes, "errors": self.errors,
+                "mean_time_s": float(np.mean(self.durations)) if self.durations else 0.0}
+
+
+@dataclass
+class EvalResult:
+    checkpoint: str
+    policy: str
+    task: str
+    seed: int
+    box_source: str
+    per_target: dict[str, TargetReport] = field(default_factory=dict)
+    rollouts: list[dict] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def total(self) -> TargetReport:
+        t = TargetReport()
+        for r in self.per_target.values():
+            t.episodes += r.episodes
+            t.successes += r.successes
+            t.grasp_attempts += r.grasp_attempts
+            t.grasp_successes += r.grasp_successes
+            t.errors += r.errors
+            t.durations += r.durations
+        return t
+
+    def to_json(self) -> dict:
+        total = self.total()
+        return {"checkpoint": self.checkpoint, "policy": self.policy, "task": self.task,
+                "seed": self.seed, "box_source": self.box_source, "tsr": total.tsr,
+                "gsr": total.gsr, "episodes": total.episodes, "errors": total.errors,
+                "per_target": {k: v.to_json() for k, v in self.per_target.items()},
+                "rollouts": self.rollouts, "wall_s": self.wall_s}
+
+
+def schedule(task_name: str, target: str | None, seed: int, i: int):
+    """Rollout i's target and placement (targets round-robin, then layouts in turn)."""
+    task = get_task(task_name)
+    names = [target] if target else list(task.target_names)
+    name = names[i % len(names)]
+    n_layouts = len(task.target(name).layouts)
+    rng = np.random.default_rng([seed, i])
+    return name, task.placement(name, (i // len(names)) % n_layouts, rng)
+
+
+def evaluate(cfg: EvalConfig, progress: bool | None = None,
+             policy: Policy | None = None, detector: GraspDetector | None = None
+             ) -> EvalResult:
+    t0 = time.perf_counter()
+    policy = policy or Policy.load(cfg.checkpoint, device=cfg.device)
+    if tuple(policy.action_layout) != ACTION_LAYOUT:
+        raise ConfigError(f"{cfg.checkpoint}: action layout {policy.action_layout}; the twin "
+                          f"evaluates {list(ACTION_LAYOUT)}")
+    task = get_task(cfg.task)
+    if detector is None and cfg.detector is not None and policy.config.use_grasp_box \
+            and not task.prompted:
+        detector = GraspDetector(cfg.detector, device=cfg.device)
+    robot = load_robot_spec(cfg.robot)
+    ik = IKController(robot)
+    show = sys.stderr.isatty() if progress is None else progress
+    result = EvalResult(str(cfg.checkpoint), policy.kind, task.name, cfg.seed, "")
+    bar = tqdm(range(cfg.episodes), desc=f"eval {policy.kind} {task.name}", unit="ep",
+               disable=not show)
+    for i in bar:
+        name, placement = schedule(task.name, cfg.target, cfg.seed, i)
+        report = result.per_target.setdefault(name, TargetReport())
+        report.episodes += 1
+        record = {"index": i, "target": name, "placement": placement.index,
+                  "positions": {k: list(v) for k, v in placement.positions.items()}}
+        try:
+            with Twin(robot, task, name, placement, cfg.scene) as twin:
+                out: RolloutResult = run_rollout(
+                    policy, twin, ik, fps=policy.fps, max_seconds=cfg.max_seconds,
+                    detector=detector, seed=cfg.seed + i,
+                    record_frames=cfg.video_dir is not None, on_frame=annotate)
+            result.box_source = out.box_source
+            report.successes += int(out.success)
+            report.grasp_attempts += out.grasp_attempts
+            report.grasp_successes += out.grasp_successes
+            report.durations.append(out.duration_s)
+            record.update(success=out.success, attempts=out.grasp_attempts,
+                          grasp_successes=out.grasp_successes, time_s=out.duration_s,
+                          detections=out.detections, steps=out.steps)
+            if cfg.video_dir is not None and out.frames:
+                ok = "ok" if out.success else "fail"
+                record["video"] = str(write_video(
+                    cfg.video_dir / f"{task.name}_{name}_{i:03d}_{ok}.mp4", out.frames,
+                    policy.fps))
+        except Exception as exc:  # noqa: BLE001 - one bad rollout must not end the run
+            report.errors += 1
+            record.update(success=False, error=f"{type(exc).__name__}: {exc}",
+                          traceback=traceback.format_exc(limit=5))
+            print(f"robograsp eval: rollout {i} ({name}) failed: {exc}", file=sys.stderr)
+        result.rollouts.append(record)
+        total = result.total()
+        bar.set_postfix(tsr=f"{total.tsr:.0f}%", gsr=f"{total.gsr:.0f}%")
+    result.wall_s = time.perf_counter() - t0
+    return result
+
+
+def print_report(result: EvalResult) -> None:
+    print(f"{result.policy} on {result.task} (box: {result.box_source or 'n/a'}, "
+          f"seed {result.seed})")
+    print(f"{'target':<22}{'TSR %':>7}{'GSR %':>7}{'eps':>5}{'attempts':>9}{'time s':>8}")
+    rows = list(result.per_target.items()) + [("all", result.total())]
+    for name, r in rows:
+        j = r.to_json()
+        print(f"{name:<22}{j['tsr']:>7.1f}{j['gsr']:>7.1f}{j['episodes']:>5}"
+              f"{j['attempts']:>9}{j['mean_time_s']:>8.1f}")
+
+
+def dump_json(result: EvalResult, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result.to_json(), indent=2))

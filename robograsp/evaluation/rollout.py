@@ -1,0 +1,113 @@
+"""One closed-loop policy rollout in the twin, run exactly as it would run on the arm.
+
+Every control step (the policy's training rate, e.g. 10 Hz) the cameras are rendered and
+the observation is pushed into the policy's history; whenever the queue of planned actions
+is empty the policy is asked for a new chunk and its first `n_action_steps` are executed,
+each held for one control period through the same EE controller the expert used. The
+grasp box a RoboGrasp policy sees comes from the live detector on the front camera, or,
+for prompted tasks, from the prompt given at the start (the target's box as the operator
+would draw it).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robograsp.control.ee_controller import EEController
+from robograsp.control.ik import IKController
+from robograsp.data.schema import NO_BOX
+from robograsp.detection.detector import GraspDetector
+from robograsp.policies.policy import Policy, PolicyObservation
+from robograsp.sim.scene import FRONT_CAMERA
+from robograsp.sim.twin import Twin
+from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
+
+BOX_SOURCES = ("detector", "prompt", "gt", "none")
+
+
+@dataclass
+class RolloutResult:
+    success: bool
+    grasp_attempts: int
+    grasp_successes: int
+    duration_s: float
+    steps: int
+    box_source: str
+    detections: int = 0  # steps where the detector returned a box
+    error: str | None = None
+    frames: list[np.ndarray] = field(default_factory=list, repr=False)
+
+
+def box_source_for(policy: Policy, twin: Twin, detector: GraspDetector | None) -> str:
+    """Where a rollout's grasp box comes from: the prompt for prompted tasks, else the
+    live detector; the simulator's ground truth only when no detector is given."""
+    if not policy.config.use_grasp_box:
+        return "none"
+    if twin.task.prompted:
+        return "prompt"
+    return "detector" if detector is not None else "gt"
+
+
+def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
+                max_seconds: float, detector: GraspDetector | None = None,
+                settle_seconds: float = 0.3, seed: int = 0, record_frames: bool = False,
+                on_frame: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+                ) -> RolloutResult:
+    """Run `policy` on `twin` (already reset to its placement) until the task succeeds and
+    settles, or `max_seconds` of sim time pass."""
+    dt = 1.0 / fps
+    policy.reset(seed)
+    controller = EEController(twin, ik)
+    success = SuccessMonitor(twin, twin.target)
+    grasp = GraspMonitor(twin, twin.target)
+    source = box_source_for(policy, twin, detector)
+    class_names = twin.task.class_names
+    prompt = np.asarray(twin.grasp_box(twin.target), dtype=np.float64) \
+        if source == "prompt" else None
+    target_class = [twin.target]
+
+    def on_tick(gripper: float) -> None:
+        grasp.update(gripper)
+        success.update()
+
+    queue: deque[np.ndarray] = deque()
+    result = RolloutResult(False, 0, 0, 0.0, 0, source)
+    done_at: float | None = None
+    while twin.time < max_seconds:
+        images = {c: twin.render(c) for c in policy.config.cameras}
+        if source == "detector":
+            assert detector is not None
+            box = detector.detect([images[FRONT_CAMERA]], target_class)[0]
+            box_names: tuple[str, ...] = detector.names
+            result.detections += int(box[5] > 0)
+        elif source == "prompt":
+            box, box_names = prompt, class_names  # type: ignore[assignment]
+        elif source == "gt":
+            box, box_names = twin.grasp_box(twin.target), class_names
+        else:
+            box, box_names = np.asarray(NO_BOX), class_names
+        obs = PolicyObservation(images, twin.ee_pose().as_array(), twin.gripper_closure(),
+                                box, box_names)
+        if queue:
+            policy.observe(obs)
+        else:
+            queue.extend(policy.act(obs))
+        action = queue.popleft()
+        if record_frames:
+            frame = images[FRONT_CAMERA]
+            result.frames.append(on_frame(frame, box) if on_frame else frame)
+        controller.run(action[:3], float(np.clip(action[3], 0.0, 1.0)), dt, on_tick)
+        result.steps += 1
+        if success.success and done_at is None:
+            done_at = twin.time
+        if done_at is not None and twin.time - done_at >= settle_seconds:
+            break
+    grasp.close()
+    result.success = success.success
+    result.grasp_attempts, result.grasp_successes = grasp.attempts, grasp.successes
+    result.duration_s = float(twin.time)
+    return result

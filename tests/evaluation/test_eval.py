@@ -1,0 +1,138 @@
+"""Closed-loop evaluation in the twin: the harness, seeds, reports, videos, faults."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from robograsp.collect import CollectConfig, collect
+from robograsp.control.ik import IKController
+from robograsp.evaluation.evaluate import EvalConfig, evaluate, schedule
+from robograsp.evaluation.rollout import run_rollout
+from robograsp.experts.scripted import ScriptedExpert
+from robograsp.policies.config import PolicyConfig, preset
+from robograsp.policies.policy import Policy, PolicyObservation
+from robograsp.policies.train import train_policy
+from robograsp.sim.robot_spec import load_robot_spec
+from robograsp.sim.twin import Twin
+from robograsp.tasks.registry import get_task
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+class ExpertAsPolicy:
+    """The scripted expert behind the Policy interface: if the rollout loop (rendering,
+    history, chunking, action hold, monitors) is right, it scores what the expert scores."""
+
+    def __init__(self, twin: Twin, chunk: int = 8) -> None:
+        self.twin, self.chunk = twin, chunk
+        self.config = PolicyConfig(policy="dp")
+        self.fps, self.kind, self.action_layout = 10.0, "expert", ["x", "y", "z", "gripper"]
+        self.observed = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        self.expert = ScriptedExpert(self.twin, self.twin.target, np.random.default_rng(0),
+                                     self.twin.ee_pose().pos)
+
+    def observe(self, obs: PolicyObservation) -> None:
+        assert set(obs.images) == {"front", "wrist"} and obs.images["front"].ndim == 3
+        self.observed += 1
+
+    def act(self, obs: PolicyObservation) -> np.ndarray:
+        # One action per call, repeated: the loop calls act() again only when the queue
+        # is empty, so a 1-long chunk makes the expert closed-loop.
+        self.observe(obs)
+        pos, grip = self.expert.act(1.0 / self.fps)
+        return np.array([[*pos, grip]])
+
+
+@pytest.mark.parametrize("task", ["pick_big", "pick_cup"])
+def test_the_expert_through_the_rollout_loop_succeeds(task: str) -> None:
+    robot = load_robot_spec("rg6")
+    spec = get_task(task)
+    target, placement = schedule(task, None, 1000, 1)
+    with Twin(robot, spec, target, placement) as twin:
+        actor = ExpertAsPolicy(twin)
+        out = run_rollout(actor, twin, IKController(robot), fps=10.0,  # type: ignore[arg-type]
+                          max_seconds=15.0)
+    assert out.success and out.grasp_attempts == 1 and out.grasp_successes == 1
+    assert out.steps == actor.observed and out.duration_s < 15.0
+
+
+def test_placements_depend_only_on_seed_and_index() -> None:
+    a = [schedule("pick_cup", None, 1000, i) for i in range(6)]
+    b = [schedule("pick_cup", None, 1000, i) for i in range(6)]
+    c = [schedule("pick_cup", None, 1001, i) for i in range(6)]
+    assert [(n, p.positions) for n, p in a] == [(n, p.positions) for n, p in b]
+    assert [p.positions for _, p in a] != [p.positions for _, p in c]
+    assert len({n for n, _ in a}) == len(get_task("pick_cup").target_names)
+
+
+@pytest.fixture(scope="module")
+def quick_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("eval")
+    collect(CollectConfig(task="pick_goods", episodes=4, out=root / "episodes", seed=5),
+            progress=False)
+    runs = {}
+    for policy in ("dp", "robograsp"):
+        p = preset("quick", policy)
+        runs[policy] = train_policy([root / "episodes"], p.policy,
+                                    replace(p.train, steps=4, num_threads=1), root / policy,
+                                    progress=False).run_dir
+    return runs
+
+
+def test_eval_cli_reports_tsr_gsr_per_target_and_writes_videos(
+        quick_runs: dict[str, Path], tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "robograsp.cli", "eval", "--checkpoint",
+         str(quick_runs["robograsp"]), "--task", "pick_goods", "--episodes", "2",
+         "--max-seconds", "1.5", "--video", str(tmp_path / "videos"), "--json"],
+        capture_output=True, text=True, timeout=600,
+        env={**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert {"tsr", "gsr", "per_target", "rollouts"} <= set(report)
+    assert report["box_source"] == "prompt"  # PickGoods: RoboGrasp gets the prompt box
+    assert len(report["per_target"]) == 2  # two rollouts, targets round-robin
+    for target in report["per_target"].values():
+        assert {"tsr", "gsr", "attempts", "mean_time_s"} <= set(target)
+        assert 0.0 <= target["tsr"] <= 100.0
+    for rollout in report["rollouts"]:
+        video = cv2.VideoCapture(rollout["video"])
+        frames = int(video.get(cv2.CAP_PROP_FRAME_COUNT))
+        video.release()
+        assert frames == rollout["steps"] > 0
+
+
+def test_models_meet_the_same_placements_and_a_crash_does_not_end_the_run(
+        quick_runs: dict[str, Path]) -> None:
+    cfg = EvalConfig(checkpoint=quick_runs["dp"], task="pick_goods", episodes=3,
+                     max_seconds=0.5)
+    dp = evaluate(cfg, progress=False)
+    rg = evaluate(replace(cfg, checkpoint=quick_runs["robograsp"]), progress=False)
+    assert [r["positions"] for r in dp.rollouts] == [r["positions"] for r in rg.rollouts]
+
+    class Flaky(Policy):
+        resets = 0
+
+        def reset(self, seed: int | None = None) -> None:
+            super().reset(seed)
+            Flaky.resets += 1
+            if Flaky.resets == 3:  # the second rollout (the first reset is __init__'s)
+                raise RuntimeError("camera cable pulled")
+
+    from robograsp.policies import checkpoint
+    flaky = Flaky(checkpoint.load(quick_runs["dp"]))
+    result = evaluate(cfg, progress=False, policy=flaky)
+    assert [("error" in r) for r in result.rollouts] == [False, True, False]
+    assert "camera cable pulled" in result.rollouts[1]["error"]
+    assert result.total().errors == 1 and result.total().episodes == 3
