@@ -93,6 +93,9 @@ class Keys:
     def camera_alive_any(self) -> str:
         return f"{self.prefix}/camera/*/alive"
 
+    def camera_frame_any(self) -> str:
+        return f"{self.prefix}/camera/*/frame"
+
     def teleop_pose(self) -> str:
         return f"{self.prefix}/teleop/pose"
 

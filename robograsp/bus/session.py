@@ -21,6 +21,7 @@ from robograsp.bus.protocol import DEFAULT_PREFIX, Keys
 from robograsp.errors import ConfigError
 
 DEFAULT_HUB = "tcp/127.0.0.1:7447"
+NODE_LISTEN = "tcp/127.0.0.1:0"
 _LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
 
 
@@ -84,9 +85,14 @@ class BusConfig:
     @staticmethod
     def node(prefix: str = DEFAULT_PREFIX, listen: tuple[str, ...] = (),
              connect: tuple[str, ...] = (), config_file: Path | None = None) -> "BusConfig":
-        """A node's side: connects to the default hub endpoint unless told otherwise."""
+        """A node's side: connects to the default hub endpoint unless told otherwise, and
+        listens on an ephemeral loopback port: zenoh peers do not forward between other
+        peers, so nodes on one machine (the sim camera node following the sim arm node)
+        reach each other directly once the hub's gossip tells them where."""
         if not listen and not connect and config_file is None:
             connect = (DEFAULT_HUB,)
+        if not listen and config_file is None:
+            listen = (NODE_LISTEN,)
         return BusConfig(prefix, listen, connect, config_file)
 
 
