@@ -13,7 +13,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from robograsp.errors import RoboGraspError
-from robograsp.nodes.cli import add_node_commands
 from robograsp.evaluation.cli import add_eval_commands
 from robograsp.nodes.cli import add_node_commands
 from robograsp.policies.cli import add_policy_commands
@@ -198,7 +197,6 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true")
     i.set_defaults(handler=_cmd_dataset_info)
     _add_detector(sub)
-    add_node_commands(sub)
     add_node_commands(sub)
     add_policy_commands(sub)
     add_eval_commands(sub)
