@@ -1,9 +1,12 @@
 """The teleop app: wires robot, cameras, headset, control loop, recorder and dashboard.
 
     XR page ─ws─► XRServer ─► XRInput ─► ControlLoop (clutch ► safety ► IK) ─► Robot
-                                              ▲ gizmo / gripper (dashboard)
+                     └► bus (teleop/pose)      ▲ gizmo / gripper (dashboard)
     CameraRig snapshots ─► Recorder (writer thread) ─► recordings/*.hdf5
                         └► Dashboard (3D twin, camera feeds, status)
+
+Robot is the in-process twin (SimRobot) or an arm node on the zenoh bus (ZenohRobot);
+CameraRig renders a twin (SimCameraRig) or shows camera nodes (ZenohCameraRig).
 """
 
 from __future__ import annotations
@@ -16,7 +19,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zenoh
 
+from robograsp.bus.session import open_session
 from robograsp.collect import ACTION_LAYOUT
 from robograsp.control.ik import IKController
 from robograsp.detection.detector import GraspDetector
@@ -26,17 +31,21 @@ from robograsp.sim.observe import Observation
 from robograsp.sim.robot_spec import load_robot_spec
 from robograsp.sim.scene import SceneConfig
 from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
+from teleop_app.cameras.base import CameraRig
 from teleop_app.cameras.sim import SimCameraRig
+from teleop_app.cameras.zenoh_rig import ZenohCameraRig
 from teleop_app.config import AppConfig
 from teleop_app.control.loop import ControlLoop, LoopConfig
 from teleop_app.perception.live_detector import LiveDetector
 from teleop_app.recording.recorder import Recorder
 from teleop_app.robots.sim import SimRobot
+from teleop_app.robots.zenoh_robot import ZenohRobot
 from teleop_app.security import AccessPolicy
 from teleop_app.server.dashboard_proxy import DashboardProxy
 from teleop_app.server.certs import ensure_certificate, lan_ip
 from teleop_app.server.xr_server import XRServer, make_ssl_context
 from teleop_app.teleop.keyboard import KEYMAP, KeyPress
+from teleop_app.teleop.pose_bus import PosePublisher, PoseSubscriber
 from teleop_app.teleop.safety import SafetyConfig
 from teleop_app.teleop.xr_input import XRInput
 
@@ -46,12 +55,34 @@ SWITCH_INTERVAL = 0.0005  # [s]
 
 class TeleopApp:
     def __init__(self, cfg: AppConfig) -> None:
+        self.bus: zenoh.Session | None = None
+        try:
+            self._build(cfg)
+        except BaseException:
+            if self.bus is not None:  # an open session keeps the interpreter from exiting
+                self.bus.close()
+            raise
+
+    def _build(self, cfg: AppConfig) -> None:
         self.cfg = cfg
         spec = load_robot_spec(cfg.robot)
         scene = SceneConfig(image_width=cfg.image_width, image_height=cfg.image_height)
-        self.robot = SimRobot(spec, cfg.task, cfg.target, cfg.seed, scene)
+        # One zenoh session for the whole app (robot, cameras, pose stream), owned here.
+        bus = cfg.bus_config()
+        if cfg.uses_bus:
+            self.bus = open_session(bus)
+        self.robot: SimRobot | ZenohRobot
+        if cfg.robot_kind == "zenoh" and self.bus is not None:
+            self.robot = ZenohRobot(spec, cfg.task, cfg.target, cfg.seed, scene, self.bus,
+                                    bus.keys, cfg.arm)
+        else:
+            self.robot = SimRobot(spec, cfg.task, cfg.target, cfg.seed, scene)
         self.robot.connect()
-        self.rig = SimCameraRig(self.robot, cfg.fps)
+        self.rig: CameraRig
+        if cfg.camera_kind == "zenoh" and self.bus is not None:
+            self.rig = ZenohCameraRig(self.robot, self.bus, bus.keys, cfg.fps)
+        else:
+            self.rig = SimCameraRig(self.robot, cfg.fps)
         self.ik = IKController(spec)
         self.xr = XRInput(on_button=self._on_xr_button)
         self.safety_config = SafetyConfig()
@@ -71,8 +102,11 @@ class TeleopApp:
         ssl_context = None
         if not cfg.xr_http:
             ssl_context = make_ssl_context(*ensure_certificate(cfg.cert_dir, cfg.host))
+        self.pose_out = PosePublisher(self.bus, bus.keys) if self.bus is not None else None
+        self.pose_in = (PoseSubscriber(self.bus, bus.keys, self.xr)
+                        if self.bus is not None and cfg.pose_from_bus else None)
         self.xr_server = XRServer(cfg.host, cfg.xr_port, self.policy, self.xr, self.status,
-                                  ssl_context, on_key=self._on_key)
+                                  ssl_context, on_key=self._on_key, on_pose=self.pose_out)
         self.message = ""
         self._lock = threading.RLock()
         self.dashboard: Any = None
@@ -114,6 +148,11 @@ class TeleopApp:
         if self.live is not None:
             self.live.stop()
         self.robot.disconnect()
+        for part in (self.pose_in, self.pose_out):
+            if part is not None:
+                part.close()
+        if self.bus is not None:
+            self.bus.close()  # an open session keeps the interpreter from exiting
 
     # --- URLs ---------------------------------------------------------------------------
     def urls(self) -> dict[str, str]:
@@ -151,8 +190,8 @@ class TeleopApp:
                 joint_names=twin.robot.arm_joints, object_names=twin.objects,
                 prompt_box=prompt, seed=self.cfg.seed,
             )
-            cameras = {c: CameraInfo(c, twin.config.image_width, twin.config.image_height,
-                                     twin.intrinsics(c)) for c in twin.cameras}
+            cameras = {c: CameraInfo(c, *self.rig.image_size(c), self.rig.intrinsics(c))
+                       for c in self.rig.camera_names}
             with self.robot.lock:
                 self._monitors = (SuccessMonitor(twin, twin.target),
                                   GraspMonitor(twin, twin.target))
@@ -232,7 +271,12 @@ class TeleopApp:
         loop = self.loop.status()
         rec = self.recorder.status()
         twin = self.robot.twin
+        links = {**self.robot.link_status(), **self.rig.link_status()}
         return {
+            "arm_connected": self.robot.ready,
+            "robot": self.robot.kind,
+            "nodes": links,
+            "arm_faults": list(state.faults),
             "ee_pos": [round(float(v), 5) for v in state.ee_pose.pos],
             "target_pos": [round(float(v), 5) for v in loop.target.pos],
             "gripper": round(max(0.0, state.gripper), 4),
@@ -242,7 +286,8 @@ class TeleopApp:
             "safety_state": loop.safety_state,
             "pose_hz": round(self.xr.rate.rate(), 1),
             "xr_clients": self.xr_server.clients,
-            "rejected_messages": self.xr_server.rejected,
+            "rejected_messages": self.xr_server.rejected + (
+                self.pose_in.rejected if self.pose_in is not None else 0),
             "rejected_jumps": loop.rejected_jumps,
             "loop_hz": round(loop.loop_hz, 1),
             "ik_error_mm": round(loop.ik_error_mm, 3),

@@ -2,6 +2,7 @@
 
     teleop-app --sim --task pick_cup              # rehearsal on the MuJoCo twin
     teleop-app --sim --host 0.0.0.0 --token T     # headset on the LAN (token required)
+    teleop-app --robot zenoh --task pick_cup      # an arm node and camera nodes on the bus
 
 Parses into AppConfig and runs TeleopApp until Ctrl-C.
 """
@@ -15,18 +16,29 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
+from robograsp.bus.options import add_bus_arguments, bus_config_from_args
 from robograsp.errors import RoboGraspError
 from robograsp.tasks.registry import TASKS
-from teleop_app.config import AppConfig
+from teleop_app.config import CAMERA_KINDS, ROBOT_KINDS, AppConfig
 from teleop_app.server.certs import DEFAULT_CERT_DIR
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="teleop-app", description=__doc__.splitlines()[0])
-    p.add_argument("--sim", action="store_true", help="drive the MuJoCo twin (rehearsal)")
+    p.add_argument("--sim", action="store_true",
+                   help="drive the in-process MuJoCo twin (rehearsal; same as --robot sim)")
+    p.add_argument("--robot", default=None, choices=ROBOT_KINDS,
+                   help="sim: the in-process twin; zenoh: an arm node on the bus "
+                        "(robograsp arm-node)")
+    p.add_argument("--cameras", default=None, choices=CAMERA_KINDS,
+                   help="sim: render the twin (or the zenoh arm's mirror); zenoh: camera "
+                        "nodes (default: as --robot)")
+    p.add_argument("--arm", default=None, help="the arm node's name (default: the spec's)")
+    p.add_argument("--pose-from-bus", action="store_true",
+                   help="also follow an XR pose stream published on the bus by another app")
     p.add_argument("--task", default="pick_cup", choices=list(TASKS))
     p.add_argument("--target", default=None)
-    p.add_argument("--robot", default="rg6", help="built-in robot or robot spec YAML")
+    p.add_argument("--robot-spec", default="rg6", help="built-in robot or robot spec YAML")
     p.add_argument("--host", default="127.0.0.1",
                    help="interface to listen on (default loopback; otherwise a token is "
                         "required and printed in the URLs)")
@@ -42,33 +54,45 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cert-dir", type=Path, default=DEFAULT_CERT_DIR)
     p.add_argument("--detector", type=Path, default=None,
                    help="grasp-detector weights (.pt): live boxes on the feed, recorded")
+    add_bus_arguments(p, "hub")
     return p
 
 
 def config_from_args(args: argparse.Namespace) -> AppConfig:
-    return AppConfig(sim=args.sim, task=args.task, target=args.target, robot=args.robot,
-                     host=args.host, port=args.port, xr_port=args.xr_port,
-                     xr_http=args.xr_http, token=args.token, out=args.out, fps=args.fps,
-                     control_hz=args.control_hz, seed=args.seed, cert_dir=args.cert_dir,
-                     detector=args.detector)
+    kind = args.robot or ("sim" if args.sim else None)
+    if kind is None:
+        raise RoboGraspError("choose the arm: --sim (the in-process twin) or --robot zenoh "
+                             "(an arm node, see `robograsp arm-node --help`)")
+    if args.sim and kind != "sim":
+        raise RoboGraspError(f"--sim and --robot {kind} contradict each other")
+    return AppConfig(sim=kind == "sim", task=args.task, target=args.target,
+                     robot=args.robot_spec, host=args.host, port=args.port,
+                     xr_port=args.xr_port, xr_http=args.xr_http, token=args.token,
+                     out=args.out, fps=args.fps, control_hz=args.control_hz, seed=args.seed,
+                     cert_dir=args.cert_dir, detector=args.detector, robot_kind=kind,
+                     cameras=args.cameras, bus=bus_config_from_args(args, "hub"),
+                     arm=args.arm, pose_from_bus=args.pose_from_bus)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if not args.sim:
-        print("teleop-app: only --sim is available so far; the real-arm path (zenoh) is "
-              "issue 7", file=sys.stderr)
-        return 2
     from teleop_app.app import TeleopApp
 
     try:
-        app = TeleopApp(config_from_args(args))
+        cfg = config_from_args(args)
+        app = TeleopApp(cfg)
         app.start()
     except (RoboGraspError, OSError) as exc:
         print(f"teleop-app: error: {exc}", file=sys.stderr)
         return 2
     urls = app.urls()
-    print(f"RoboGrasp teleop ({'sim' if args.sim else 'real'}, task {args.task})")
+    print(f"RoboGrasp teleop (robot {cfg.robot_kind}, cameras {cfg.camera_kind}, "
+          f"task {args.task})")
+    if cfg.uses_bus:
+        bus = cfg.bus_config()
+        where = ", ".join([*(f"listen {e}" for e in bus.listen),
+                           *(f"connect {e}" for e in bus.connect)]) or str(bus.config_file)
+        print(f"  zenoh bus: prefix {bus.prefix}, {where}")
     print(f"  dashboard: {urls['dashboard']}")
     print(f"  headset:   {urls['headset']}")
     print(f"  keyboard:  {urls['keyboard']}")

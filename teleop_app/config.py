@@ -5,9 +5,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from robograsp.errors import ConfigError
+from robograsp.bus.protocol import check_name
+from robograsp.bus.session import BusConfig
+from robograsp.errors import ConfigError, unknown_choice
 from robograsp.tasks.registry import get_task
 from teleop_app.server.certs import DEFAULT_CERT_DIR
+
+
+ROBOT_KINDS = ("sim", "zenoh")
+CAMERA_KINDS = ("sim", "zenoh")
 
 
 @dataclass(frozen=True)
@@ -18,6 +24,11 @@ class AppConfig:
     port: dashboard (Viser) port; xr_port: headset page, WebSocket and /api/status.
     fps: camera and recording rate [Hz]; control_hz: control-loop rate [Hz].
     detector: grasp-detector weights (.pt) for the live overlay and recorded predictions.
+    robot: the robot spec (built-in name or YAML); robot_kind: which Robot drives it, "sim"
+    (the in-process twin) or "zenoh" (an arm node on the bus); cameras: "sim" (render the
+    twin, or the zenoh robot's mirror) or "zenoh" (camera nodes), default as robot_kind.
+    bus: the zenoh session (default: listen on tcp/127.0.0.1:7447); arm: the arm's name on
+    the bus (default the spec's); pose_from_bus: also take the XR pose stream from the bus.
     """
 
     sim: bool = True
@@ -37,8 +48,21 @@ class AppConfig:
     image_height: int = 240
     cert_dir: Path = DEFAULT_CERT_DIR
     detector: Path | None = None
+    robot_kind: str = "sim"
+    cameras: str | None = None
+    bus: BusConfig | None = None
+    arm: str | None = None
+    pose_from_bus: bool = False
 
     def __post_init__(self) -> None:
+        if self.robot_kind not in ROBOT_KINDS:
+            raise ConfigError("--robot: " + unknown_choice("robot", self.robot_kind,
+                                                           ROBOT_KINDS))
+        if self.camera_kind not in CAMERA_KINDS:
+            raise ConfigError("--cameras: " + unknown_choice("camera rig", self.camera_kind,
+                                                             CAMERA_KINDS))
+        if self.arm is not None:
+            check_name(self.arm, "--arm")
         task = get_task(self.task)
         if self.target is not None:
             task.target(self.target)
@@ -54,3 +78,14 @@ class AppConfig:
             raise ConfigError(f"--detector: weights file not found: {self.detector}")
         if self.token is not None and len(self.token) < 12:
             raise ConfigError("--token must be at least 12 characters")
+
+    @property
+    def camera_kind(self) -> str:
+        return self.cameras or self.robot_kind
+
+    @property
+    def uses_bus(self) -> bool:
+        return "zenoh" in (self.robot_kind, self.camera_kind) or self.pose_from_bus
+
+    def bus_config(self) -> BusConfig:
+        return self.bus or BusConfig.hub()

@@ -9,13 +9,23 @@ each new snapshot and must return quickly.
 from __future__ import annotations
 
 import abc
+import threading
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 from robograsp.geometry import FloatArray
 from robograsp.sim.observe import Observation
+from robograsp.sim.twin import Twin
 
 SnapshotListener = Callable[[Observation], None]
+
+
+class TwinHolder(Protocol):
+    """A robot with a twin (the simulated arm itself, or the mirror of a remote arm) and
+    the lock that guards it."""
+
+    lock: threading.RLock
+    twin: Twin
 
 
 class CameraRig(abc.ABC):
@@ -44,6 +54,14 @@ class CameraRig(abc.ABC):
 
     @abc.abstractmethod
     def intrinsics(self, camera: str) -> FloatArray: ...
+
+    @abc.abstractmethod
+    def image_size(self, camera: str) -> tuple[int, int]:
+        """(width, height) [px] of `camera`'s images."""
+
+    def link_status(self) -> dict[str, dict[str, Any]]:
+        """Per remote camera: liveliness, rate and counters (empty for in-process rigs)."""
+        return {}
 
     @abc.abstractmethod
     def start(self) -> None: ...

@@ -1,4 +1,5 @@
-"""The twin's cameras as a rig: renders every camera of the SimRobot at `fps`."""
+"""The twin's cameras as a rig: renders every camera of a twin at `fps` (the SimRobot's, or
+the mirror of a remote arm for a preview without camera nodes)."""
 
 from __future__ import annotations
 
@@ -8,15 +9,14 @@ import time
 from robograsp.geometry import FloatArray
 from robograsp.sim.observe import Observation, observe
 from robograsp.sim.twin import Twin
-from teleop_app.cameras.base import CameraRig
-from teleop_app.robots.sim import SimRobot
+from teleop_app.cameras.base import CameraRig, TwinHolder
 from teleop_app.timing import FixedRate
 
 
 class SimCameraRig(CameraRig):
     kind = "sim"
 
-    def __init__(self, robot: SimRobot, fps: float = 10.0) -> None:
+    def __init__(self, robot: TwinHolder, fps: float = 10.0) -> None:
         super().__init__(fps)
         self.robot = robot
         self._latest: Observation | None = None
@@ -30,6 +30,10 @@ class SimCameraRig(CameraRig):
 
     def intrinsics(self, camera: str) -> FloatArray:
         return self.robot.twin.intrinsics(camera)
+
+    def image_size(self, camera: str) -> tuple[int, int]:
+        config = self.robot.twin.config
+        return config.image_width, config.image_height
 
     def start(self) -> None:
         self._running.set()

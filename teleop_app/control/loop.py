@@ -71,7 +71,8 @@ class ControlLoop:
         self.safety = SafetyFilter(safety, start)
         self.gripper = 0.0
         self.source = "none"
-        self.allow_engage = True  # cleared by the app while e.g. the arm is missing
+        self.allow_engage = True  # cleared by the app to refuse engaging
+        self.arm_lost = not robot.ready  # re-seed from the arm's state once it is ready
         self._lock = threading.Lock()
         self._gizmo_target: Pose | None = None
         self._gizmo_gripper: float | None = None
@@ -117,13 +118,16 @@ class ControlLoop:
     def resync(self) -> None:
         """Re-seed IK and the safety filter from the arm (after a scene reset)."""
         with self._lock:
-            state = self.robot.read_state()
-            self.ik.reset(state.q)
-            self.safety.reset(Pose.make(state.ee_pose.pos, TOP_DOWN))
-            self.clutch.release()
-            self._gizmo_target = None
-            self._gizmo_gripper = None
+            self._resync_locked()
             self.gripper = 0.0
+
+    def _resync_locked(self) -> None:
+        state = self.robot.read_state()
+        self.ik.reset(state.q)
+        self.safety.reset(Pose.make(state.ee_pose.pos, TOP_DOWN))
+        self.clutch.release()
+        self._gizmo_target = None
+        self._gizmo_gripper = None
 
     # --- lifecycle ----------------------------------------------------------------------
     def start(self) -> None:
@@ -184,6 +188,14 @@ class ControlLoop:
         """One control period: choose the desired target, filter it, solve IK, command."""
         now = time.monotonic() if now is None else now
         with self._lock:
+            if not self.robot.ready:
+                self._offline(now)
+                return
+            if self.arm_lost:
+                # Back: start from where the arm is now (a restarted node may be elsewhere),
+                # keeping the gripper command so a held object stays held.
+                self._resync_locked()
+                self.arm_lost = False
             desired, gripper, age, fresh = self._xr_desired(now)
             source = "xr" if desired is not None else "none"
             if desired is None and self._gizmo_target is not None and self.allow_engage:
@@ -207,6 +219,15 @@ class ControlLoop:
                     del self._latencies[:1000]
             self.ik_error = self.ik.position_error(commanded)
             self.ticks += 1
+        self._rate.tick(now)
+
+    def _offline(self, now: float) -> None:
+        """The arm is missing or stale: disengage, forget pending targets, send nothing."""
+        self.clutch.release()
+        self._gizmo_target = None
+        self.safety.hold("arm offline")
+        self.source = "none"
+        self.arm_lost = True
         self._rate.tick(now)
 
     def _gizmo_step_towards(self, target: Pose) -> Pose:

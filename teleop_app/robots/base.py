@@ -65,6 +65,16 @@ class Robot(abc.ABC):
     @abc.abstractmethod
     def is_connected(self) -> bool: ...
 
+    @property
+    def ready(self) -> bool:
+        """Whether the arm is there and reporting fresh state; the control loop commands
+        only a ready robot and re-seeds from its state when it becomes ready again."""
+        return self.is_connected
+
+    def link_status(self) -> dict[str, dict[str, Any]]:
+        """Per remote node: liveliness, rate and counters (empty for in-process robots)."""
+        return {}
+
     @abc.abstractmethod
     def connect(self) -> None: ...
 

@@ -34,17 +34,21 @@ PUBLIC_PREFIX = "/static/"
 
 StatusProvider = Callable[[], dict[str, Any]]
 KeyHandler = Callable[[KeyPress], None]
+PoseForwarder = Callable[[str | bytes], None]
 
 
 class XRServer:
     def __init__(self, host: str, port: int, policy: AccessPolicy, xr: XRInput,
                  status: StatusProvider, ssl_context: ssl.SSLContext | None,
-                 on_key: KeyHandler | None = None, web_dir: Path = WEB_DIR) -> None:
+                 on_key: KeyHandler | None = None, web_dir: Path = WEB_DIR,
+                 on_pose: PoseForwarder | None = None) -> None:
+        """on_pose: called with each valid pose message as received (the zenoh bus)."""
         self.host, self.port = host, port
         self.policy = policy
         self.xr = xr
         self.status = status
         self.on_key = on_key
+        self.on_pose = on_pose
         self.ssl_context = ssl_context
         self.web_dir = web_dir
         self.rejected = 0
@@ -86,6 +90,8 @@ class XRServer:
                             self.on_key(parse_key(key))
                         else:
                             self.xr.push(parse_xr_frame(msg.data))
+                            if self.on_pose is not None:
+                                self.on_pose(msg.data)
                     except XRMessageError as exc:
                         self.rejected += 1
                         self.last_reject_reason = str(exc)
