@@ -47,10 +47,13 @@ class Sizes:
     expert_episodes: dict[str, int]
     detector_frames: int = 300  # timed detect() calls per inference size
     detector_episodes: int = 5  # recorded pick_goods episodes to train and infer on
+    policy_train_steps: int = 40  # timed optimiser steps of the cpu preset (paper: 1/5)
+    policy_act_calls: int = 30  # timed Policy.act() calls per preset
 
 
 FULL = Sizes(200, 300, 3.0, 10.0, 2, 5, EXPERT_EPISODES, 300, 5)
-QUICK = Sizes(50, 60, 1.0, 2.0, 1, 1, {"pick_big": 5, "pick_cup": 5, "pick_goods": 5}, 30, 5)
+QUICK = Sizes(50, 60, 1.0, 2.0, 1, 1, {"pick_big": 5, "pick_cup": 5, "pick_goods": 5}, 30, 5,
+              10, 5)
 
 BenchResult = tuple[dict[str, object], str]  # raw numbers for results.json, markdown
 

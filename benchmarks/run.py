@@ -1,6 +1,6 @@
-"""`make bench`: rendering, recording, IK, physics, scripted-expert and detector benchmarks.
+"""`make bench`: rendering, recording, IK, physics, scripted-expert, detector and policy benchmarks.
 
-    python -m benchmarks.run [--quick] [--only render,record,ik,physics,expert,detector]
+    python -m benchmarks.run [--quick] [--only render,record,ik,physics,expert,detector,policy]
                              [--out FILE] [--tmp DIR]
 
 Prints one markdown table per benchmark and writes the raw numbers to
@@ -23,6 +23,8 @@ Benchmarks (one module each):
             target.
   detector  benchmarks/bench_detector.py: GraspDetector.detect on single 320x240 front
             frames at imgsz 320 and 256, CPU (throwaway 1-epoch weights).
+  policy    benchmarks/bench_policy.py: training samples/s and Policy.act() latency of the
+            cpu and paper presets (DP and RoboGrasp; 1 and all threads), CPU.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from benchmarks.bench_detector import bench_detector
 from benchmarks.bench_expert import bench_expert
 from benchmarks.bench_ik import bench_ik
 from benchmarks.bench_physics import bench_physics
+from benchmarks.bench_policy import bench_policy
 from benchmarks.bench_record import bench_record
 from benchmarks.bench_render import bench_render
 from benchmarks.common import FULL, HERE, QUICK, BenchResult, Sizes, log, machine_info
@@ -56,6 +59,7 @@ BENCHES: dict[str, Bench] = {
     "physics": lambda robot, sizes, _tmp: bench_physics(robot, sizes),
     "expert": lambda _robot, sizes, _tmp: bench_expert(sizes),
     "detector": bench_detector,
+    "policy": bench_policy,
 }
 BENCHMARKS = tuple(BENCHES)
 

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from robograsp.evaluation.evaluate import DEFAULT_SEED
+from robograsp.evaluation.reproduce_plan import TASKS
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -22,6 +23,19 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         print(json.dumps(result.to_json()))
     else:
         print_report(result)
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from robograsp.evaluation.reproduce import Pipeline
+    from robograsp.evaluation.reproduce_plan import get_preset
+
+    preset = get_preset(args.preset)
+    if args.parallel is not None:
+        from dataclasses import replace
+        preset = replace(preset, parallel=args.parallel)
+    report = Pipeline(args.out, preset, tuple(args.tasks)).run()
+    print(report)
     return 0
 
 
@@ -43,3 +57,15 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--out", type=Path, default=None, help="also write the JSON report here")
     e.add_argument("--json", action="store_true", help="print a final JSON line")
     e.set_defaults(handler=_cmd_eval)
+
+    r = sub.add_parser("reproduce", help="the paper's DP vs RoboGrasp ablation, end to end",
+                       description="Collect demos in the paper's proportions, train the "
+                       "detector, auto-label, train DP and RoboGrasp, evaluate both on the "
+                       "same placements, write results.md/.csv and charts. Resumable: rerun "
+                       "the same command to continue.")
+    r.add_argument("--preset", default="cpu", choices=["quick", "cpu", "paper"])
+    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    r.add_argument("--parallel", type=int, default=None,
+                   help="train / eval subprocesses at once (default: the preset's)")
+    r.set_defaults(handler=_cmd_reproduce)

@@ -1,0 +1,109 @@
+"""Policies on the CPU: training samples/s and Policy.act() latency for the `cpu` and
+`paper` presets, DP and RoboGrasp, 1 and all torch threads.
+
+Training runs `train_policy` itself (data pipeline, crops, EMA, optimiser) on a few recorded
+pick_big episodes; samples/s comes from the metrics file with the first logging interval
+(allocator and thread-pool warm-up) left out. act() is timed on a real front + wrist
+observation after a few warm-up calls; it includes the DDIM loop (the preset's inference
+steps) and un-normalisation. The numbers are for this machine's CPU only; when a GPU is lent
+(the device tool), the same module runs with --device cuda.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from benchmarks.common import BenchResult, Sizes, log, stats_ms, table
+from robograsp.collect import CollectConfig, collect
+from robograsp.data import schema
+from robograsp.data.reader import EpisodeReader
+from robograsp.policies.config import preset
+from robograsp.policies.dataset import find_episodes
+from robograsp.policies.model import count_parameters
+from robograsp.policies.policy import Policy, PolicyObservation
+from robograsp.policies.train import read_metrics, train_policy
+from robograsp.sim.robot_spec import RobotSpec
+
+WARMUP_ACTS = 3
+
+
+def _observation(episodes: Path) -> PolicyObservation:
+    with EpisodeReader(find_episodes([episodes])[0]) as ep:
+        t = len(ep) // 2
+        return PolicyObservation({c: ep.image(c, t) for c in ep.camera_names},
+                                 ep.array(schema.EE_POSE)[t],
+                                 float(ep.array(schema.GRIPPER)[t, 0]),
+                                 ep.array(schema.GRASP_BOX)[t])
+
+
+def _case(episodes: Path, scratch: Path, preset_name: str, policy: str, threads: int,
+          steps: int, acts: int, device: str) -> dict[str, object]:
+    chosen = preset(preset_name, policy)
+    log_every = max(1, steps // 4)
+    tcfg = replace(chosen.train, steps=steps, log_every=log_every, checkpoint_every=steps,
+                   num_threads=threads, warmup_steps=1)
+    out = scratch / f"{preset_name}_{policy}_{threads}"
+    t0 = time.perf_counter()
+    result = train_policy([episodes], chosen.policy, tcfg, out, device=device, progress=False)
+    wall = time.perf_counter() - t0
+    rows = read_metrics(out)[1:] or read_metrics(out)
+    sps = float(np.mean([r["samples_per_s"] for r in rows]))
+    policy_obj = Policy.load(result.checkpoint, device=device)
+    torch.set_num_threads(threads)
+    obs = _observation(episodes)
+    for _ in range(WARMUP_ACTS):
+        policy_obj.reset()
+        policy_obj.act(obs)
+    times = []
+    for _ in range(acts):
+        policy_obj.reset()
+        t0 = time.perf_counter()
+        policy_obj.act(obs)
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - t0)
+    return {"preset": preset_name, "policy": policy, "threads": threads, "device": device,
+            "batch_size": tcfg.batch_size, "steps": steps, "train_wall_s": wall,
+            "samples_per_s": sps, "parameters": count_parameters(policy_obj.model),
+            "act_ms": stats_ms(times),
+            "inference_steps": chosen.policy.num_inference_steps,
+            "image_size": list(chosen.policy.crop_size), "backbone": chosen.policy.backbone}
+
+
+def bench_policy(robot: RobotSpec, sizes: Sizes, tmp_root: Path | None,
+                 device: str = "cpu") -> BenchResult:
+    del robot
+    scratch = Path(tempfile.mkdtemp(prefix="robograsp_bench_policy_", dir=tmp_root))
+    cores = len(os.sched_getaffinity(0))
+    try:
+        log("policy: recording 5 pick_big episodes")
+        episodes = scratch / "episodes"
+        collect(CollectConfig(task="pick_big", episodes=5, out=episodes, seed=2),
+                progress=False)
+        cases = []
+        plan = [("cpu", p, th, sizes.policy_train_steps, sizes.policy_act_calls)
+                for p in ("dp", "robograsp") for th in sorted({1, cores})]
+        plan += [("paper", "robograsp", cores, max(4, sizes.policy_train_steps // 5),
+                  max(3, sizes.policy_act_calls // 5))]
+        for name, policy, threads, steps, acts in plan:
+            log(f"policy: {name} {policy}, {threads} thread(s), {steps} steps")
+            cases.append(_case(episodes, scratch, name, policy, threads, steps, acts, device))
+    finally:
+        torch.set_num_threads(cores)
+        shutil.rmtree(scratch, ignore_errors=True)
+    rows = [(c["preset"], c["policy"], c["threads"], c["backbone"],
+             "x".join(map(str, c["image_size"])), f"{c['parameters'] / 1e6:.2f} M",
+             c["batch_size"], c["samples_per_s"], c["act_ms"]["p50"], c["act_ms"]["p99"])
+            for c in cases]
+    md = ("### Policies (training samples/s, act() latency; " + device + ")\n\n"
+          + table(["preset", "policy", "threads", "backbone", "crop", "params", "batch",
+                   "train samples/s", "act p50 ms", "act p99 ms"], rows))
+    return {"cases": cases, "device": device}, md

@@ -1,0 +1,84 @@
+"""What `robograsp reproduce` runs at each preset: demos per target, detector and policy
+settings, evaluation rollouts, and the paper's Table 1 for comparison.
+
+Demo counts follow the paper's proportions (Table 1: PickBig 600 over 8 positions; PickCup
+100 per main cup over 4 positions, few-shot cups 10 and 5; PickGoods 100 per item), scaled by
+`demo_scale`, at least one demo per position.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from robograsp.errors import ConfigError, unknown_choice
+from robograsp.tasks.registry import get_task
+from robograsp.tasks.spec import TargetSpec
+
+TASKS = ("pick_big", "pick_cup", "pick_goods")
+MODELS = ("dp", "robograsp")
+MODEL_LABEL = {"dp": "DP", "robograsp": "RoboGrasp"}
+
+# Table 1 of the paper (real robot): target -> model -> (TSR %, GSR %).
+PAPER_TABLE1: dict[str, dict[str, tuple[float, float]]] = {
+    "big_block": {"dp": (67.5, 66.25), "robograsp": (97.5, 96.25)},
+    "grey_mug": {"dp": (95.0, 80.0), "robograsp": (100.0, 100.0)},
+    "blue_plastic_cup": {"dp": (87.5, 85.0), "robograsp": (92.5, 92.5)},
+    "red_paper_cup": {"dp": (95.0, 70.0), "robograsp": (100.0, 100.0)},
+    "blue_plastic_cup_fewshot": {"dp": (60.0, 55.0), "robograsp": (100.0, 95.0)},
+    "green_mug": {"dp": (70.0, 60.0), "robograsp": (100.0, 100.0)},
+    "chocolate_bar": {"dp": (0.0, 0.0), "robograsp": (100.0, 98.0)},
+    "biscuit_pack": {"dp": (0.0, 0.0), "robograsp": (0.0, 0.0)},
+    "mnm_box": {"dp": (0.0, 0.0), "robograsp": (4.0, 4.0)},
+    "tissue_pack": {"dp": (89.5, 86.0), "robograsp": (100.0, 100.0)},
+}
+
+
+@dataclass(frozen=True)
+class ReproducePreset:
+    """demo_scale: fraction of the paper's demos; policy_preset / policy_steps: `robograsp
+    train` preset and step budget (None: the preset's); detector_*: `detector train`
+    settings (None: its defaults); eval_per_position: rollouts per placement and target;
+    parallel: how many train / eval subprocesses run at once (1 torch thread each)."""
+
+    name: str
+    demo_scale: float
+    policy_preset: str
+    policy_steps: int | None
+    detector_frames: int
+    detector_epochs: int | None
+    detector_imgsz: int | None
+    eval_per_position: int
+    max_seconds: float
+    parallel: int
+    eval_cap: int | None = None  # at most this many rollouts per target
+
+
+PRESETS: dict[str, ReproducePreset] = {
+    # CI: every stage runs, on a handful of episodes; the numbers mean nothing.
+    "quick": ReproducePreset("quick", 0.005, "quick", 20, 24, 1, 96, 1, 1.5, 2, eval_cap=1),
+    # Two CPU cores in about two hours (see docs/results/).
+    "cpu": ReproducePreset("cpu", 0.1, "cpu", None, 400, None, None, 2, 15.0, 2),
+    # The paper's data and model sizes, for a GPU.
+    "paper": ReproducePreset("paper", 1.0, "paper", None, 500, None, None, 5, 15.0, 1),
+}
+
+
+def get_preset(name: str) -> ReproducePreset:
+    if name not in PRESETS:
+        raise ConfigError(unknown_choice("preset", name, tuple(PRESETS)))
+    return PRESETS[name]
+
+
+def demos_for(target: TargetSpec, preset: ReproducePreset) -> int:
+    return max(len(target.layouts), math.ceil(target.paper_demos * preset.demo_scale - 1e-9))
+
+
+def eval_episodes_for(target: TargetSpec, preset: ReproducePreset) -> int:
+    n = len(target.layouts) * preset.eval_per_position
+    return n if preset.eval_cap is None else min(n, preset.eval_cap)
+
+
+def uses_detector(task: str) -> bool:
+    """PickGoods is prompted: its grasp box is the operator's prompt, no detector needed."""
+    return not get_task(task).prompted

@@ -1,0 +1,81 @@
+"""`robograsp reproduce --preset quick`: every stage runs for real, the report has the
+paper's layout, and a rerun resumes instead of redoing work."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from robograsp.evaluation.reproduce_plan import PRESETS, demos_for, eval_episodes_for
+from robograsp.tasks.registry import get_task
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _reproduce(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "robograsp.cli", "reproduce", "--preset", "quick", "--out",
+         str(out), *extra], capture_output=True, text=True, timeout=1200,
+        env={**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)})
+
+
+def test_demo_counts_follow_the_papers_proportions() -> None:
+    cpu = PRESETS["cpu"]
+    cup = {t.name: demos_for(t, cpu) for t in get_task("pick_cup").targets}
+    assert cup == {"grey_mug": 10, "blue_plastic_cup": 10, "red_paper_cup": 10,
+                   "blue_plastic_cup_fewshot": 2, "green_mug": 1}
+    assert demos_for(get_task("pick_big").targets[0], cpu) == 60
+    assert demos_for(get_task("pick_big").targets[0], PRESETS["paper"]) == 600
+    # Every position gets demos and evaluation rollouts, however small the scale.
+    quick = PRESETS["quick"]
+    for task in ("pick_big", "pick_cup", "pick_goods"):
+        for t in get_task(task).targets:
+            assert demos_for(t, quick) >= len(t.layouts)
+            assert eval_episodes_for(t, quick) >= 1
+
+
+@pytest.mark.slow
+def test_quick_reproduction_end_to_end_and_resume(tmp_path: Path) -> None:
+    out = tmp_path / "repro"
+    tasks = ("--tasks", "pick_big", "pick_goods")
+    first = _reproduce(out, *tasks)
+    assert first.returncode == 0, first.stderr[-3000:]
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == ["Task", "Target", "Demos", "Positions", "Grasp strategy",
+                             "Model", "TSR", "GSR", "Paper TSR", "Paper GSR", "Rollouts",
+                             "Attempts"]
+    # PickBig's one target + PickGoods' four, each for DP and RoboGrasp.
+    assert len(rows) == 10
+    assert {r["Model"] for r in rows} == {"DP", "RoboGrasp"}
+    big = [r for r in rows if r["Target"] == "big_block"]
+    assert [r["Paper TSR"] for r in big] == ["67.5", "97.5"]
+    assert all(0.0 <= float(r["TSR"]) <= 100.0 and r["Rollouts"] != "" for r in rows)
+    for chart in ("tsr.png", "gsr.png"):
+        assert (out / chart).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = (out / "results.md").read_text()
+    assert "| PickBig | big_block |" in md and "Wall-clock" in md
+    # The detector ran and labelled PickBig's frames; PickGoods uses the prompt box.
+    assert (out / "stages" / "detector__pick_big.json").exists()
+    assert not (out / "stages" / "detector__pick_goods.json").exists()
+    rg = json.loads((out / "eval" / "pick_big" / "robograsp.json").read_text())
+    assert rg["box_source"] == "detector"
+    goods = json.loads((out / "eval" / "pick_goods" / "robograsp.json").read_text())
+    assert goods["box_source"] == "prompt"
+
+    # Resume: with one evaluation lost, only that evaluation runs again.
+    records = {p.name: p.read_text() for p in (out / "stages").glob("*.json")}
+    (out / "eval" / "pick_goods" / "dp.json").unlink()
+    second = _reproduce(out, *tasks)
+    assert second.returncode == 0, second.stderr[-3000:]
+    started = [ln for ln in second.stderr.splitlines() if ln.endswith("...")]
+    assert started == ["[reproduce] eval/pick_goods/dp ..."]
+    for name, text in records.items():
+        if name != "eval__pick_goods__dp.json":
+            assert (out / "stages" / name).read_text() == text
