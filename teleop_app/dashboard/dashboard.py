@@ -210,7 +210,8 @@ class Dashboard:
             f"**EE** ({', '.join(f'{v:.3f}' for v in s['ee_pos'])}) m · gripper "
             f"{s['gripper']:.2f}  \n"
             + (f"**Detector** {s['detector_hz']:.1f} Hz" if s["detector_hz"] is not None
-               else "**Boxes** ground truth (no --detector)"))
+               else "**Boxes** ground truth (no --detector)")
+            + _nodes_markdown(s["arm_connected"], s["nodes"]))
         self.start_btn.disabled = s["recording"]
         for button in (self.stop_btn, self.discard_btn):
             button.disabled = not s["recording"]
@@ -233,3 +234,20 @@ class Dashboard:
         self._running.clear()
         self._thread.join(timeout=2.0)
         self.server.stop()
+
+
+def _nodes_markdown(arm_connected: bool, nodes: dict[str, dict[str, object]]) -> str:
+    """One line per bus node: liveliness and rate; an absent arm says teleop is off."""
+    if not nodes:
+        return ""
+    lines = []
+    for name, n in nodes.items():
+        if n["ready"]:
+            state = f"live · {n['hz']:.0f} Hz"
+        elif n["alive"]:
+            state = f"**STALE** (last {n['age_ms']} ms ago)"
+        else:
+            state = "**MISSING**"
+        lines.append(f"`{name}` {state}")
+    head = "" if arm_connected else "  \n**Arm not connected: teleop disabled**"
+    return head + "  \n**Bus** " + " · ".join(lines)
