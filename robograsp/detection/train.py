@@ -20,7 +20,10 @@ from robograsp.errors import ConfigError
 @dataclass(frozen=True)
 class DetectorTrainConfig:
     """data: data.yaml from `detector export`; model: an Ultralytics model YAML (built
-    from scratch) such as yolo11n.yaml or yolo11m.yaml; weights: a local .pt to start from."""
+    from scratch) such as yolo11n.yaml or yolo11m.yaml; weights: a local .pt to start from.
+    fliplr: horizontal-flip probability, 0 by default (Ultralytics: 0.5): a grasp box can
+    mark one side of a symmetric object (the plastic cup's wall on its -y side), and a
+    mirrored frame puts that box on the other side, a label the fixed camera never sees."""
 
     data: Path
     out: Path = Path("runs/detector")
@@ -32,6 +35,7 @@ class DetectorTrainConfig:
     device: str = "cpu"
     seed: int = 0
     mosaic: float = 0.5
+    fliplr: float = 0.0
     patience: int = 15
 
     def __post_init__(self) -> None:
@@ -80,8 +84,8 @@ def train_detector(cfg: DetectorTrainConfig, verbose: bool = True) -> DetectorTr
         data=str(cfg.data), epochs=cfg.epochs, imgsz=cfg.imgsz, batch=cfg.batch,
         device=cfg.device, workers=0, amp=False, plots=False, seed=cfg.seed,
         project=str(cfg.out.resolve().parent), name=cfg.out.name, exist_ok=True,
-        mosaic=cfg.mosaic, patience=cfg.patience, verbose=verbose, pretrained=False,
-        warmup_epochs=1.0, close_mosaic=max(1, cfg.epochs // 4),
+        mosaic=cfg.mosaic, fliplr=cfg.fliplr, patience=cfg.patience, verbose=verbose,
+        pretrained=False, warmup_epochs=1.0, close_mosaic=max(1, cfg.epochs // 4),
     )
     best = cfg.out / "weights" / "best.pt"
     if not best.is_file():
