@@ -42,6 +42,7 @@ test: install
 bench: install
 	$(PY) -m benchmarks.run
 	$(PY) -m benchmarks.teleop
+	$(PY) -m benchmarks.bus
 
 clean:
 	rm -rf $(VENV) .pytest_cache
