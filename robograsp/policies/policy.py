@@ -94,7 +94,8 @@ class Policy:
                   for c in cfg.cameras}
         box = np.array(NO_BOX if obs.grasp_box is None else obs.grasp_box, dtype=np.float64)
         if box[5] > 0 and obs.class_names is not None:
-            name = obs.class_names[int(round(box[0]))]
+            cls = int(round(box[0]))
+            name = obs.class_names[cls] if 0 <= cls < len(obs.class_names) else None
             # A class this policy never saw is "no box" to it, not a random one-hot.
             box = np.array(NO_BOX) if name not in self.class_names else \
                 np.array([self.class_names.index(name), *box[1:]])

@@ -119,6 +119,18 @@ def test_policy_act_is_repeatable_after_reset(pick_big_episodes: Path, tmp_path:
     with pytest.raises(ConfigError, match="wrist"):
         policy.act(replace(obs, images={"front": obs.images["front"]}))
 
+    def act(o: PolicyObservation) -> np.ndarray:
+        policy.reset()
+        return policy.act(o)
+
+    box = np.array([0, 0.5, 0.5, 0.1, 0.1, 0.9])
+    no_box = act(obs)
+    # A box of a class the policy never saw (here from another detector's names) is no box.
+    assert np.array_equal(act(replace(obs, grasp_box=box, class_names=("teapot",))), no_box)
+    assert np.array_equal(act(replace(obs, grasp_box=box, class_names=())), no_box)
+    known = replace(obs, grasp_box=box, class_names=(policy.class_names[0],))
+    assert not np.array_equal(act(known), no_box)
+
 
 def test_bad_inputs_give_clear_errors(pick_big_episodes: Path, tmp_path: Path) -> None:
     cfg, tcfg = _quick(steps=2)
