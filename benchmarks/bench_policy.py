@@ -45,11 +45,12 @@ def _observation(episodes: Path) -> PolicyObservation:
 
 
 def _case(episodes: Path, scratch: Path, preset_name: str, policy: str, threads: int,
-          steps: int, acts: int, device: str) -> dict[str, object]:
+          steps: int, acts: int, device: str, batch: int | None = None) -> dict[str, object]:
     chosen = preset(preset_name, policy)
-    log_every = max(1, steps // 4)
+    log_every = max(1, steps // 4) if steps >= 4 else 1
     tcfg = replace(chosen.train, steps=steps, log_every=log_every, checkpoint_every=steps,
-                   num_threads=threads, warmup_steps=1)
+                   num_threads=threads, warmup_steps=1,
+                   batch_size=batch or chosen.train.batch_size)
     out = scratch / f"{preset_name}_{policy}_{threads}"
     t0 = time.perf_counter()
     result = train_policy([episodes], chosen.policy, tcfg, out, device=device, progress=False)
@@ -89,13 +90,15 @@ def bench_policy(robot: RobotSpec, sizes: Sizes, tmp_root: Path | None,
         collect(CollectConfig(task="pick_big", episodes=5, out=episodes, seed=2),
                 progress=False)
         cases = []
-        plan = [("cpu", p, th, sizes.policy_train_steps, sizes.policy_act_calls)
+        plan = [("cpu", p, th, sizes.policy_train_steps, sizes.policy_act_calls, None)
                 for p in ("dp", "robograsp") for th in sorted({1, cores})]
-        plan += [("paper", "robograsp", cores, max(4, sizes.policy_train_steps // 5),
-                  max(3, sizes.policy_act_calls // 5))]
-        for name, policy, threads, steps, acts in plan:
+        # The paper preset on a CPU is for reference only: 3 steps at batch 8 (its batch of
+        # 64 takes minutes a step here); the table names the batch used.
+        plan += [("paper", "robograsp", cores, 3, max(3, sizes.policy_act_calls // 5), 8)]
+        for name, policy, threads, steps, acts, batch in plan:
             log(f"policy: {name} {policy}, {threads} thread(s), {steps} steps")
-            cases.append(_case(episodes, scratch, name, policy, threads, steps, acts, device))
+            cases.append(_case(episodes, scratch, name, policy, threads, steps, acts, device,
+                               batch))
     finally:
         torch.set_num_threads(cores)
         shutil.rmtree(scratch, ignore_errors=True)
