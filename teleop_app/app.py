@@ -35,6 +35,8 @@ from teleop_app.cameras.base import CameraRig
 from teleop_app.cameras.sim import SimCameraRig
 from teleop_app.cameras.zenoh_rig import ZenohCameraRig
 from teleop_app.config import AppConfig
+from teleop_app.jobs.api import JobsAPI
+from teleop_app.jobs.manager import JobManager
 from teleop_app.control.loop import ControlLoop, LoopConfig
 from teleop_app.perception.live_detector import LiveDetector
 from teleop_app.recording.recorder import Recorder
@@ -105,8 +107,10 @@ class TeleopApp:
         self.pose_out = PosePublisher(self.bus, bus.keys) if self.bus is not None else None
         self.pose_in = (PoseSubscriber(self.bus, bus.keys, self.xr)
                         if self.bus is not None and cfg.pose_from_bus else None)
+        self.jobs = JobManager(cfg.jobs_folder, cfg.max_jobs)
         self.xr_server = XRServer(cfg.host, cfg.xr_port, self.policy, self.xr, self.status,
-                                  ssl_context, on_key=self._on_key, on_pose=self.pose_out)
+                                  ssl_context, on_key=self._on_key, on_pose=self.pose_out,
+                                  routes=(JobsAPI(self.jobs).register,))
         self.message = ""
         self._lock = threading.RLock()
         self.dashboard: Any = None
@@ -121,6 +125,7 @@ class TeleopApp:
             self.live.start()
         self.rig.start()
         self.loop.start()
+        self.jobs.start()
         self.xr_server.start()
         if dashboard:
             from teleop_app.dashboard.dashboard import Dashboard
@@ -143,6 +148,7 @@ class TeleopApp:
         if self.dashboard is not None:
             self.dashboard.stop()
         self.xr_server.stop()
+        self.jobs.stop()
         self.loop.stop()
         self.rig.stop()
         if self.live is not None:

@@ -54,6 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cert-dir", type=Path, default=DEFAULT_CERT_DIR)
     p.add_argument("--detector", type=Path, default=None,
                    help="grasp-detector weights (.pt): live boxes on the feed, recorded")
+    p.add_argument("--jobs-dir", type=Path, default=None,
+                   help="folder of background jobs (default: runs/ beside --out)")
+    p.add_argument("--max-jobs", type=int, default=1,
+                   help="training / eval jobs running at once; the rest queue (default 1)")
     add_bus_arguments(p, "hub")
     return p
 
@@ -71,7 +75,8 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
                      out=args.out, fps=args.fps, control_hz=args.control_hz, seed=args.seed,
                      cert_dir=args.cert_dir, detector=args.detector, robot_kind=kind,
                      cameras=args.cameras, bus=bus_config_from_args(args, "hub"),
-                     arm=args.arm, pose_from_bus=args.pose_from_bus)
+                     arm=args.arm, pose_from_bus=args.pose_from_bus,
+                     jobs_dir=args.jobs_dir, max_jobs=args.max_jobs)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -53,6 +53,8 @@ class AppConfig:
     bus: BusConfig | None = None
     arm: str | None = None
     pose_from_bus: bool = False
+    jobs_dir: Path | None = None  # job folders (default: runs/ beside `out`); see jobs/
+    max_jobs: int = 1  # jobs running at once (the rest queue)
 
     def __post_init__(self) -> None:
         if self.robot_kind not in ROBOT_KINDS:
@@ -76,6 +78,8 @@ class AppConfig:
             raise ConfigError(f"--fps must be 1..60 Hz, got {self.fps}")
         if self.detector is not None and not Path(self.detector).is_file():
             raise ConfigError(f"--detector: weights file not found: {self.detector}")
+        if self.max_jobs < 1:
+            raise ConfigError(f"--max-jobs must be >= 1, got {self.max_jobs}")
         if self.token is not None and len(self.token) < 12:
             raise ConfigError("--token must be at least 12 characters")
 
@@ -86,6 +90,10 @@ class AppConfig:
     @property
     def uses_bus(self) -> bool:
         return "zenoh" in (self.robot_kind, self.camera_kind) or self.pose_from_bus
+
+    @property
+    def jobs_folder(self) -> Path:
+        return self.jobs_dir or Path(self.out).parent / "runs"
 
     def bus_config(self) -> BusConfig:
         return self.bus or BusConfig.hub()

@@ -5,6 +5,7 @@ Served by aiohttp on its own thread and event loop:
     GET /keyboard     web/keyboard.html (keyboard teleop for laptop rehearsals)
     GET /ws           WebSocket: XR frames in (robograsp xr_messages), status out at 5 Hz
     GET /api/status   JSON status of the app
+    /api/jobs ...     background jobs (teleop_app/jobs/api.py), added through `routes`
 HTTPS with a self-signed certificate by default (WebXR needs a secure context); plain
 HTTP with --xr-http (for localhost or `adb reverse`). Off loopback every path needs the
 token; requests without it get 401, a WebSocket without it is refused before upgrade.
@@ -35,20 +36,24 @@ PUBLIC_PREFIX = "/static/"
 StatusProvider = Callable[[], dict[str, Any]]
 KeyHandler = Callable[[KeyPress], None]
 PoseForwarder = Callable[[str | bytes], None]
+RouteHook = Callable[[web.Application], None]
 
 
 class XRServer:
     def __init__(self, host: str, port: int, policy: AccessPolicy, xr: XRInput,
                  status: StatusProvider, ssl_context: ssl.SSLContext | None,
                  on_key: KeyHandler | None = None, web_dir: Path = WEB_DIR,
-                 on_pose: PoseForwarder | None = None) -> None:
-        """on_pose: called with each valid pose message as received (the zenoh bus)."""
+                 on_pose: PoseForwarder | None = None,
+                 routes: tuple[RouteHook, ...] = ()) -> None:
+        """on_pose: called with each valid pose message as received (the zenoh bus);
+        routes: hooks that add more API routes (behind the same token check)."""
         self.host, self.port = host, port
         self.policy = policy
         self.xr = xr
         self.status = status
         self.on_key = on_key
         self.on_pose = on_pose
+        self.routes = routes
         self.ssl_context = ssl_context
         self.web_dir = web_dir
         self.rejected = 0
@@ -116,6 +121,8 @@ class XRServer:
         app.router.add_get("/keyboard", self._keyboard)
         app.router.add_get("/ws", self._ws)
         app.router.add_get("/api/status", self._status)
+        for add_routes in self.routes:
+            add_routes(app)
         app.router.add_static("/static/", self.web_dir, show_index=False)
         return app
 

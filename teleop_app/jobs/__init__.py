@@ -1,0 +1,1 @@
+"""Background jobs: `robograsp` CLI commands run as subprocesses from the app (issue 8)."""
