@@ -16,6 +16,7 @@ import viser
 from robograsp.errors import RoboGraspError
 from robograsp.tasks.registry import TASKS
 from robograsp.detection.draw import draw_boxes
+from teleop_app.dashboard.jobs_panel import JobsPanel
 from teleop_app.dashboard.replay import EpisodePlayer
 from teleop_app.dashboard.scene_view import TwinSceneView, add_workspace_box
 from teleop_app.timing import FixedRate
@@ -99,6 +100,7 @@ class Dashboard:
             self.replay_btn = gui.add_button("Replay", icon="player-play")
             self.replay_btn.on_click(lambda _: self._toggle_replay())
         self.player: EpisodePlayer | None = None
+        self.jobs_panel = JobsPanel(self.server, app.jobs, app.cfg.out, twin.task.name)
 
     def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
         # While dragging, the gizmo is the operator's; otherwise it follows the target.
@@ -231,6 +233,7 @@ class Dashboard:
     def stop(self) -> None:
         if self.player is not None:
             self.player.stop()
+        self.jobs_panel.stop()
         self._running.clear()
         self._thread.join(timeout=2.0)
         self.server.stop()
