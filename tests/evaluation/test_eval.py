@@ -15,7 +15,8 @@ import pytest
 
 from robograsp.collect import CollectConfig, collect
 from robograsp.control.ik import IKController
-from robograsp.evaluation.evaluate import EvalConfig, evaluate, schedule
+from robograsp.evaluation.evaluate import (EvalConfig, EvalResult, TargetReport, evaluate,
+                                           schedule)
 from robograsp.evaluation.rollout import run_rollout
 from robograsp.experts.scripted import ScriptedExpert
 from robograsp.policies.config import PolicyConfig, preset
@@ -32,15 +33,15 @@ class ExpertAsPolicy:
     """The scripted expert behind the Policy interface: if the rollout loop (rendering,
     history, chunking, action hold, monitors) is right, it scores what the expert scores."""
 
-    def __init__(self, twin: Twin, chunk: int = 8) -> None:
-        self.twin, self.chunk = twin, chunk
+    def __init__(self, twin: Twin, chunk: int = 8, aim_at: str | None = None) -> None:
+        self.twin, self.chunk, self.aim_at = twin, chunk, aim_at
         self.config = PolicyConfig(policy="dp")
         self.fps, self.kind, self.action_layout = 10.0, "expert", ["x", "y", "z", "gripper"]
         self.observed = 0
 
     def reset(self, seed: int | None = None) -> None:
-        self.expert = ScriptedExpert(self.twin, self.twin.target, np.random.default_rng(0),
-                                     self.twin.ee_pose().pos)
+        self.expert = ScriptedExpert(self.twin, self.aim_at or self.twin.target,
+                                     np.random.default_rng(0), self.twin.ee_pose().pos)
 
     def observe(self, obs: PolicyObservation) -> None:
         assert set(obs.images) == {"front", "wrist"} and obs.images["front"].ndim == 3
@@ -65,6 +66,43 @@ def test_the_expert_through_the_rollout_loop_succeeds(task: str) -> None:
                           max_seconds=15.0)
     assert out.success and out.grasp_attempts == 1 and out.grasp_successes == 1
     assert out.steps == actor.observed and out.duration_s < 15.0
+
+
+def test_a_policy_that_picks_the_wrong_block_scores_zero() -> None:
+    """PickBig: lifting the small block perfectly is a failure, and so is every grasp."""
+    robot = load_robot_spec("rg6")
+    spec = get_task("pick_big")
+    for i in range(2):
+        target, placement = schedule("pick_big", None, 1000, i)
+        with Twin(robot, spec, target, placement) as twin:
+            start = twin.object_pose("small_block").pos.copy()
+            actor = ExpertAsPolicy(twin, aim_at="small_block")
+            out = run_rollout(actor, twin, IKController(robot),  # type: ignore[arg-type]
+                              fps=10.0, max_seconds=8.0)
+            lifted = twin.object_pose("small_block").pos[2] - start[2]
+        assert lifted > 0.05  # it really picked the small one up
+        assert not out.success and out.grasp_attempts == 1 and out.grasp_successes == 0
+
+
+def test_tsr_gsr_arithmetic_on_synthetic_rollouts() -> None:
+    report = TargetReport()
+    # (success, attempts, grasp successes): a clean pick, a re-grasp, a miss, no attempt.
+    for ok, attempts, grasps in ((True, 1, 1), (True, 2, 1), (False, 1, 0), (False, 0, 0)):
+        report.episodes += 1
+        report.successes += ok
+        report.grasp_attempts += attempts
+        report.grasp_successes += grasps
+        report.durations.append(4.0)
+    assert report.tsr == pytest.approx(50.0)
+    assert report.gsr == pytest.approx(50.0)  # 2 successful grasps / 4 attempts
+    assert TargetReport().tsr == 0.0 and TargetReport().gsr == 0.0
+    result = EvalResult("ckpt", "dp", "pick_cup", 1000, "none",
+                        {"a": report, "b": TargetReport(episodes=2, successes=2,
+                                                        grasp_attempts=2, grasp_successes=2)})
+    total = result.to_json()
+    assert total["tsr"] == pytest.approx(100.0 * 4 / 6)
+    assert total["gsr"] == pytest.approx(100.0 * 4 / 6)
+    assert total["per_target"]["a"]["mean_time_s"] == pytest.approx(4.0)
 
 
 def test_placements_depend_only_on_seed_and_index() -> None:
