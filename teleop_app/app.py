@@ -39,6 +39,7 @@ from teleop_app.jobs.api import JobsAPI
 from teleop_app.jobs.manager import JobManager
 from teleop_app.control.loop import ControlLoop, LoopConfig
 from teleop_app.perception.live_detector import LiveDetector
+from teleop_app.perception.prompt import PromptBox
 from teleop_app.recording.recorder import Recorder
 from teleop_app.robots.sim import SimRobot
 from teleop_app.robots.zenoh_robot import ZenohRobot
@@ -112,6 +113,7 @@ class TeleopApp:
                                   ssl_context, on_key=self._on_key, on_pose=self.pose_out,
                                   routes=(JobsAPI(self.jobs).register,))
         self.message = ""
+        self.prompt: PromptBox | None = None  # the operator's prompt box (dashboard)
         self._lock = threading.RLock()
         self.dashboard: Any = None
         self.proxy: DashboardProxy | None = None
@@ -190,6 +192,8 @@ class TeleopApp:
             twin = self.robot.twin
             task = twin.task
             prompt = tuple(float(v) for v in twin.grasp_box(twin.target)) if task.prompted else None
+            if task.prompted and self.prompt is not None:
+                prompt = self.prompt.grasp_box()
             meta = EpisodeMeta(
                 task=task.name, target=twin.target, robot=twin.robot.name, source="teleop",
                 fps=self.rig.fps, class_names=task.class_names, action_layout=ACTION_LAYOUT,
@@ -246,6 +250,11 @@ class TeleopApp:
                 self.start_recording()
         except RoboGraspError as exc:
             self.message = f"error: {exc}"
+
+    def set_prompt(self, prompt: PromptBox | None) -> None:
+        """The operator's prompt box: shown on the feed, stored with the next episode of a
+        prompted task (instead of the twin's box of the target)."""
+        self.prompt = prompt
 
     def _on_xr_button(self, name: str) -> None:
         if name == "a":
@@ -313,6 +322,7 @@ class TeleopApp:
             "detector_hz": round(self.live.rate.rate(), 1) if self.live else None,
             "detector_box": [round(float(v), 4) for v in self.live.best_box()]
             if self.live else None,
+            "prompt": self.prompt.to_json() if self.prompt is not None else None,
             "time": time.time(),
         }
 

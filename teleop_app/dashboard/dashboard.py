@@ -17,6 +17,7 @@ from robograsp.errors import RoboGraspError
 from robograsp.tasks.registry import TASKS
 from robograsp.detection.draw import draw_boxes
 from teleop_app.dashboard.jobs_panel import JobsPanel
+from teleop_app.dashboard.prompt_view import PromptView
 from teleop_app.dashboard.replay import EpisodePlayer
 from teleop_app.dashboard.scene_view import TwinSceneView, add_workspace_box
 from teleop_app.timing import FixedRate
@@ -63,6 +64,8 @@ class Dashboard:
             blank = np.zeros((twin.config.image_height, twin.config.image_width, 3), np.uint8)
             self.images = {c: gui.add_image(blank, label=c, format="jpeg", jpeg_quality=80)
                            for c in twin.cameras}
+        self.prompt_view = PromptView(self.server, app, twin.config.image_width,
+                                      twin.config.image_height)
         with gui.add_folder("Task"):
             self.task_dd = gui.add_dropdown("Task", list(TASKS), initial_value=twin.task.name)
             self.target_dd = gui.add_dropdown("Target", list(twin.task.target_names),
@@ -198,6 +201,8 @@ class Dashboard:
                 else:  # no detector: the twin's ground truth
                     image = draw_boxes(image, snapshot.object_boxes, names,
                                        highlight=int(snapshot.grasp_box[0]))
+                image = self.prompt_view.show(
+                    image, live.boxes if live is not None else snapshot.object_boxes)
             handle.image = image
 
     def _update_status(self) -> None:

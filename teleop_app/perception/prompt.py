@@ -1,0 +1,179 @@
+"""Prompt boxes: the operator's grasp-box prompt in exact image pixels, and the mapping
+from a click or drag on the dashboard's 3D canvas to pixels of the front camera image.
+
+The feed is drawn in the 3D scene as a plane (`FeedPlane`) with a fixed size per pixel;
+a screen point becomes a ray from the viewer's camera (OpenCV convention: +x right,
++y down, +z forward, vertical fov), and the ray's hit on the plane becomes (u, v) pixels.
+A click event carries its ray already; a drag (rect-select) carries only its two screen
+corners, which go through `ray_from_screen`.
+
+Pixel coordinates: (u, v) with (0, 0) the top-left corner of the top-left pixel, u to
+the right, v down, in pixels of the camera image (W x H); a box is (x0, y0, x1, y1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robograsp.errors import RoboGraspError
+
+MIN_BOX_PX = 2  # a drag smaller than this is a click, not a box
+
+
+class PromptError(RoboGraspError):
+    """A prompt box is empty, outside the image, or names an unknown class."""
+
+
+@dataclass(frozen=True)
+class PromptBox:
+    """A prompt in image pixels (x0 < x1 <= width, y0 < y1 <= height) of class `cls`
+    (an index into the task's class names); `source` is "drawn" or "detection"."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    cls: int
+    width: int
+    height: int
+    source: str = "drawn"
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.x0 < self.x1 <= self.width and 0 <= self.y0 < self.y1 <= self.height):
+            raise PromptError(f"prompt box ({self.x0:.1f}, {self.y0:.1f}, {self.x1:.1f}, "
+                              f"{self.y1:.1f}) px is empty or outside the "
+                              f"{self.width}x{self.height} image")
+
+    @classmethod
+    def from_corners(cls, a: tuple[float, float], b: tuple[float, float], label: int,
+                     width: int, height: int, source: str = "drawn") -> "PromptBox":
+        """The box spanned by two corners, clipped to the image."""
+        x0, x1 = sorted((float(np.clip(a[0], 0, width)), float(np.clip(b[0], 0, width))))
+        y0, y1 = sorted((float(np.clip(a[1], 0, height)), float(np.clip(b[1], 0, height))))
+        if x1 - x0 < MIN_BOX_PX or y1 - y0 < MIN_BOX_PX:
+            raise PromptError(f"prompt box {x1 - x0:.0f}x{y1 - y0:.0f} px is too small "
+                              f"(drag at least {MIN_BOX_PX} px each way, on the image)")
+        return cls(x0, y0, x1, y1, label, width, height, source)
+
+    @classmethod
+    def from_grasp_box(cls, box: np.ndarray, width: int, height: int,
+                       source: str = "detection") -> "PromptBox":
+        """From a normalised grasp box (cls, cx, cy, w, h, conf)."""
+        c, cx, cy, bw, bh = (float(v) for v in np.asarray(box)[:5])
+        return cls(max(0.0, (cx - bw / 2) * width), max(0.0, (cy - bh / 2) * height),
+                   min(float(width), (cx + bw / 2) * width),
+                   min(float(height), (cy + bh / 2) * height), int(c), width, height, source)
+
+    def grasp_box(self) -> tuple[float, ...]:
+        """The normalised grasp box (cls, cx, cy, w, h, 1.0) of the episode schema."""
+        w, h = self.width, self.height
+        return (float(self.cls), (self.x0 + self.x1) / 2 / w, (self.y0 + self.y1) / 2 / h,
+                (self.x1 - self.x0) / w, (self.y1 - self.y0) / h, 1.0)
+
+    def pixels(self) -> tuple[int, int, int, int]:
+        return (round(self.x0), round(self.y0), round(self.x1), round(self.y1))
+
+    def to_json(self) -> dict[str, object]:
+        return {"box_px": [round(v, 2) for v in (self.x0, self.y0, self.x1, self.y1)],
+                "class": self.cls, "image_size": [self.width, self.height],
+                "source": self.source,
+                "grasp_box": [round(v, 5) for v in self.grasp_box()]}
+
+
+def box_at(boxes: np.ndarray, u: float, v: float, width: int, height: int) -> np.ndarray | None:
+    """The detection (K, 6 normalised grasp boxes) whose box contains pixel (u, v); the
+    smallest when several do; None when none does."""
+    best, best_area = None, np.inf
+    for box in np.atleast_2d(boxes):
+        _, cx, cy, bw, bh, conf = (float(x) for x in box)
+        if conf <= 0:
+            continue
+        x0, x1 = (cx - bw / 2) * width, (cx + bw / 2) * width
+        y0, y1 = (cy - bh / 2) * height, (cy + bh / 2) * height
+        if x0 <= u <= x1 and y0 <= v <= y1 and bw * bh < best_area:
+            best, best_area = np.asarray(box), bw * bh
+    return best
+
+
+def _quat_matrix(wxyz: np.ndarray) -> np.ndarray:
+    w, x, y, z = np.asarray(wxyz, dtype=np.float64) / np.linalg.norm(wxyz)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+@dataclass(frozen=True)
+class ViewCamera:
+    """A viewer's camera: position [m] and orientation (wxyz, camera-to-world, OpenCV
+    axes) in the world frame, vertical fov [rad], aspect = canvas width / height."""
+
+    position: np.ndarray
+    wxyz: np.ndarray
+    fov: float
+    aspect: float
+
+    def ray(self, screen: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """The world ray (origin, unit direction) through screen point (sx, sy) in 0..1
+        (0, 0 top-left)."""
+        t = np.tan(self.fov / 2)
+        d = np.array([(2 * screen[0] - 1) * t * self.aspect, (2 * screen[1] - 1) * t, 1.0])
+        d = _quat_matrix(self.wxyz) @ d
+        return np.asarray(self.position, np.float64), d / np.linalg.norm(d)
+
+    def project(self, point: np.ndarray) -> tuple[float, float]:
+        """The screen point (0..1) of a world point in front of the camera."""
+        p = _quat_matrix(self.wxyz).T @ (np.asarray(point, np.float64) - self.position)
+        if p[2] <= 0:
+            raise PromptError("the point is behind the viewer's camera")
+        t = np.tan(self.fov / 2)
+        return ((p[0] / p[2] / (t * self.aspect) + 1) / 2, (p[1] / p[2] / t + 1) / 2)
+
+
+@dataclass(frozen=True)
+class FeedPlane:
+    """The camera image drawn in the 3D scene: its centre [m] in the world, the world
+    directions of the image's +u (right) and +v (down) axes, and metres per pixel."""
+
+    center: np.ndarray
+    right: np.ndarray
+    down: np.ndarray
+    metres_per_px: float
+    width: int
+    height: int
+
+    @classmethod
+    def from_pose(cls, center: np.ndarray, wxyz: np.ndarray, metres_per_px: float,
+                  width: int, height: int) -> "FeedPlane":
+        """A plane drawn by viser's scene.add_image at `center` / `wxyz`: the image spans
+        the local x (right) and y (down) axes, as in an OpenCV camera's frame."""
+        r = _quat_matrix(np.asarray(wxyz, np.float64))
+        return cls(np.asarray(center, np.float64), r[:, 0], r[:, 1], metres_per_px,
+                   width, height)
+
+    @property
+    def normal(self) -> np.ndarray:
+        n = np.cross(self.right, self.down)
+        return n / np.linalg.norm(n)
+
+    def world(self, u: float, v: float) -> np.ndarray:
+        """The world point of image pixel coordinate (u, v)."""
+        s = self.metres_per_px
+        return (np.asarray(self.center) + (u - self.width / 2) * s * np.asarray(self.right)
+                + (v - self.height / 2) * s * np.asarray(self.down))
+
+    def pixel(self, origin: np.ndarray, direction: np.ndarray) -> tuple[float, float] | None:
+        """(u, v) where the ray hits the plane (may lie outside the image), or None when
+        it runs parallel to the plane or away from it."""
+        n = self.normal
+        denom = float(np.dot(direction, n))
+        if abs(denom) < 1e-9:
+            return None
+        t = float(np.dot(np.asarray(self.center) - origin, n)) / denom
+        if t <= 0:
+            return None
+        rel = np.asarray(origin) + t * np.asarray(direction) - np.asarray(self.center)
+        s = self.metres_per_px
+        return (float(np.dot(rel, self.right)) / s + self.width / 2,
+                float(np.dot(rel, self.down)) / s + self.height / 2)
