@@ -12,7 +12,6 @@ import shlex
 import threading
 import time
 from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np

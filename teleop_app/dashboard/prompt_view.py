@@ -43,7 +43,7 @@ def draw_prompt(image: np.ndarray, prompt: PromptBox | None) -> np.ndarray:
 
 
 class PromptView:
-    def __init__(self, server: viser.ViserServer, app: "TeleopApp", width: int,
+    def __init__(self, server: viser.ViserServer, app: TeleopApp, width: int,
                  height: int) -> None:
         self.server, self.app = server, app
         self.plane = FeedPlane.from_pose(FEED_CENTER, FEED_WXYZ, METRES_PER_PX, width, height)
@@ -149,7 +149,7 @@ class PromptView:
     def _note(self, text: str) -> None:
         self.app.message = text
 
-    def _guard(self, action: "callable[[], object]") -> None:  # type: ignore[valid-type]
+    def _guard(self, action: callable[[], object]) -> None:  # type: ignore[valid-type]
         try:
             action()
         except (PromptError, RoboGraspError) as exc:

@@ -1,7 +1,7 @@
 """The jobs HTTP API, mounted on the app's API server (teleop_app/server/xr_server.py), so
 the same token rule applies as for /api/status:
 
-    POST   /api/jobs                 {"command": ["train", "--policy", "dp", ...]} -> 201 {"id", "state"}
+    POST   /api/jobs                 {"command": ["train", ...]} -> 201 {"id", "state"}
     GET    /api/jobs                 {"jobs": [job, ...]}  (newest first)
     GET    /api/jobs/{id}?lines=N    job + "log_tail" (last N log lines, default 40)
     GET    /api/jobs/{id}/metrics    {"step": [...], "loss": [...]} of a train job

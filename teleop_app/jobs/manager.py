@@ -1,7 +1,7 @@
 """The job manager: a queue of `robograsp` subprocesses, their state, progress and results.
 
     submit(["train", ...]) ─► queued ─► running (own process group) ─► done / failed
-                                  └──────────── cancel() ───────────► cancelled
+                                └───────── cancel() ─────────► cancelled
 
 One scheduler thread starts queued jobs while fewer than `max_running` run (1 by default:
 training and detector jobs each want the whole GPU / all cores), reaps finished ones and
@@ -62,7 +62,7 @@ class Job:
         return asdict(self)
 
     @classmethod
-    def from_json(cls, data: dict[str, Any]) -> "Job":
+    def from_json(cls, data: dict[str, Any]) -> Job:
         names = set(cls.__dataclass_fields__)
         return cls(**{k: v for k, v in data.items() if k in names})
 

@@ -48,7 +48,7 @@ class PromptBox:
 
     @classmethod
     def from_corners(cls, a: tuple[float, float], b: tuple[float, float], label: int,
-                     width: int, height: int, source: str = "drawn") -> "PromptBox":
+                     width: int, height: int, source: str = "drawn") -> PromptBox:
         """The box spanned by two corners, clipped to the image."""
         x0, x1 = sorted((float(np.clip(a[0], 0, width)), float(np.clip(b[0], 0, width))))
         y0, y1 = sorted((float(np.clip(a[1], 0, height)), float(np.clip(b[1], 0, height))))
@@ -59,7 +59,7 @@ class PromptBox:
 
     @classmethod
     def from_grasp_box(cls, box: np.ndarray, width: int, height: int,
-                       source: str = "detection") -> "PromptBox":
+                       source: str = "detection") -> PromptBox:
         """From a normalised grasp box (cls, cx, cy, w, h, conf)."""
         c, cx, cy, bw, bh = (float(v) for v in np.asarray(box)[:5])
         return cls(max(0.0, (cx - bw / 2) * width), max(0.0, (cy - bh / 2) * height),
@@ -145,7 +145,7 @@ class FeedPlane:
 
     @classmethod
     def from_pose(cls, center: np.ndarray, wxyz: np.ndarray, metres_per_px: float,
-                  width: int, height: int) -> "FeedPlane":
+                  width: int, height: int) -> FeedPlane:
         """A plane drawn by viser's scene.add_image at `center` / `wxyz`: the image spans
         the local x (right) and y (down) axes, as in an OpenCV camera's frame."""
         r = _quat_matrix(np.asarray(wxyz, np.float64))

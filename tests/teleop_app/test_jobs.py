@@ -100,14 +100,18 @@ def test_quick_training_job_runs_to_done(tmp_path: Path, episodes: Path) -> None
         assert status == 201, body
         job_id = body["id"]
         seen: list[float] = []
-        job = wait_job(app, job_id, lambda j: seen.append(j["progress"]) or  # type: ignore[func-returns-value]
-                       j["state"] in ("done", "failed", "cancelled"),
-                       timeout=240, what="the quick training job to finish")
+        def finished(j: dict[str, Any]) -> bool:
+            seen.append(j["progress"])
+            return j["state"] in ("done", "failed", "cancelled")
+
+        job = wait_job(app, job_id, finished, timeout=240,
+                       what="the quick training job to finish")
         assert job["state"] == "done", job["log_tail"]
         assert job["progress"] == 1.0 and job["exit_code"] == 0
         assert seen == sorted(seen), f"progress went backwards: {seen}"
         ckpt = Path(job["outputs"]["checkpoint"])
-        assert ckpt.is_file() and ckpt.parent.parent == app.cfg.jobs_folder.resolve() / job_id / "run"
+        assert ckpt.is_file()
+        assert ckpt.parent.parent == app.cfg.jobs_folder.resolve() / job_id / "run"
         assert job["result"]["checkpoint"] == str(ckpt) and job["result"]["steps"] == 20
         status, listing = call(app, "GET", "/api/jobs")
         assert status == 200 and [j["id"] for j in listing["jobs"]] == [job_id]
@@ -181,14 +185,13 @@ def test_jobs_api_needs_the_token(tmp_path: Path) -> None:
 
 def test_cancel_ends_the_whole_process_group() -> None:
     """What DELETE relies on: the leader and a child it started are both gone."""
-    proc = subprocess.Popen([sys.executable, "-c",
-                             "import subprocess, sys, time; subprocess.Popen([sys.executable,"
-                             " '-c', 'import time; time.sleep(60)']); print('up', flush=True);"
-                             " time.sleep(60)"],
-                            stdout=subprocess.PIPE, start_new_session=True)
+    script = ("import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', "
+              "'import time; time.sleep(60)']); print('up', flush=True); time.sleep(60)")
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
+                            start_new_session=True)
     assert proc.stdout is not None and proc.stdout.readline().strip() == b"up"
-    children = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True,
-                              text=True).stdout.split()
+    children = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True,
+                              check=False).stdout.split()
     assert len(children) == 2, children
     _kill_group(proc)
     assert not group_alive(proc.pid)

@@ -10,8 +10,8 @@ from robograsp.errors import RoboGraspError
 from teleop_app.dashboard.jobs_panel import build_command, summarize
 from teleop_app.jobs.manager import Job
 
-FORM = dict(policy="dp", preset="quick", data="recordings", task="pick_cup",
-            checkpoint="runs/a", extra="", out_dir=Path("/tmp/jobs"))
+FORM = {"policy": "dp", "preset": "quick", "data": "recordings", "task": "pick_cup",
+        "checkpoint": "runs/a", "extra": "", "out_dir": Path("/tmp/jobs")}
 
 
 def test_build_command() -> None:
