@@ -41,6 +41,7 @@ from teleop_app.control.loop import ControlLoop, LoopConfig
 from teleop_app.perception.live_detector import LiveDetector
 from teleop_app.perception.prompt import PromptBox
 from teleop_app.recording.recorder import Recorder
+from teleop_app.recording.recovery import quarantine_abandoned
 from teleop_app.robots.sim import SimRobot
 from teleop_app.robots.zenoh_robot import ZenohRobot
 from teleop_app.security import AccessPolicy
@@ -96,8 +97,11 @@ class TeleopApp:
             self.live = LiveDetector(GraspDetector(cfg.detector),
                                      lambda: self.robot.twin.task.class_names)
             self.rig.add_listener(self.live.on_snapshot)
+        # Unfinished episodes a crash left behind go to quarantine/ before anything records.
+        self.recovery = quarantine_abandoned(cfg.out)
         self.recorder = Recorder(cfg.out, action=self._action,
-                                 prediction=self.live.best_box if self.live else None)
+                                 prediction=self.live.best_box if self.live else None,
+                                 on_error=self._on_recording_error)
         self._monitors: tuple[SuccessMonitor, GraspMonitor] | None = None
         self.rig.add_listener(self._score)
         self.rig.add_listener(self.recorder.on_snapshot)
@@ -112,7 +116,7 @@ class TeleopApp:
         self.xr_server = XRServer(cfg.host, cfg.xr_port, self.policy, self.xr, self.status,
                                   ssl_context, on_key=self._on_key, on_pose=self.pose_out,
                                   routes=(JobsAPI(self.jobs).register,))
-        self.message = ""
+        self.message = self.recovery.notice
         self.prompt: PromptBox | None = None  # the operator's prompt box (dashboard)
         self._lock = threading.RLock()
         self.dashboard: Any = None
@@ -186,6 +190,10 @@ class TeleopApp:
         with self.robot.lock:
             monitors[0].update()
             monitors[1].update(self.loop.gripper)
+
+    def _on_recording_error(self, message: str) -> None:
+        self._monitors = None
+        self.message = f"error: {message}"
 
     def start_recording(self) -> Path:
         with self._lock:
@@ -315,6 +323,7 @@ class TeleopApp:
             "episodes_saved": len(self.recorder.saved),
             "last_saved": str(rec.last_saved) if rec.last_saved else None,
             "error": rec.error,
+            "recovery": self.recovery.to_json(),
             "message": self.message,
             "task": twin.task.name,
             "target": twin.target,

@@ -4,10 +4,15 @@ Snapshots arrive on the camera rig's thread and go into a bounded queue; a write
 JPEG-encodes and appends them through robograsp's EpisodeWriter. Neither the control loop
 nor the rig ever waits on disk: if the writer falls behind, snapshots are dropped and
 counted, and the count is shown on the dashboard and stored with the episode.
+
+A write that fails (a full disk, a file-size limit, an I/O error) stops the episode at once:
+its partial file is deleted (freeing the space), `error` says why, `on_error` is called,
+and the app goes on running; episodes saved before are never touched.
 """
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import threading
 import time
@@ -24,6 +29,7 @@ from robograsp.sim.observe import Observation
 
 ActionProvider = Callable[[], np.ndarray]
 PredictionProvider = Callable[[], np.ndarray]
+ErrorHandler = Callable[[str], None]
 QUEUE_STEPS = 64
 
 
@@ -41,12 +47,16 @@ class Recorder:
     """Start / stop+save / discard episodes; feed it with `on_snapshot`."""
 
     def __init__(self, out_dir: Path, action: ActionProvider,
-                 prediction: PredictionProvider | None = None) -> None:
+                 prediction: PredictionProvider | None = None,
+                 on_error: ErrorHandler | None = None) -> None:
         """action: the commanded action now; prediction: the live detector's best box now
-        (recorded as /observations/grasp_box_pred when given)."""
+        (recorded as /observations/grasp_box_pred when given); on_error: called (on the
+        writer thread) with the message when a write fails and the episode is stopped."""
         self.out_dir = out_dir
         self._action = action
         self._prediction = prediction
+        self._on_error = on_error
+        self._failed = threading.Event()  # the writer thread gave up on this episode
         self._queue: queue.Queue[tuple[Observation, np.ndarray, np.ndarray | None] | None] = (
             queue.Queue(QUEUE_STEPS))
         self._writer: EpisodeWriter | None = None
@@ -62,15 +72,22 @@ class Recorder:
 
     @property
     def recording(self) -> bool:
-        return self._writer is not None
+        return self._writer is not None and not self._failed.is_set()
 
     def start(self, meta: EpisodeMeta, cameras: dict[str, CameraInfo]) -> Path:
         with self._lock:
-            if self._writer is not None:
+            if self._writer is not None and not self._failed.is_set():
                 raise RoboGraspError("already recording; stop or discard first")
+            self._finish()  # a failed episode's writer thread has ended; collect it
             self.error = None
-            self._writer = EpisodeWriter(self.out_dir, meta, cameras,
-                                         predictions=self._prediction is not None)
+            try:
+                writer = EpisodeWriter(self.out_dir, meta, cameras,
+                                       predictions=self._prediction is not None)
+            except OSError as exc:  # e.g. the disk is full before the first frame
+                self.error = f"cannot start recording in {self.out_dir}: {exc}"
+                raise RoboGraspError(self.error) from exc
+            self._failed.clear()
+            self._writer = writer
             self._frames = self._dropped = 0
             self._first_stamp = None
             self._started = time.monotonic()
@@ -81,7 +98,7 @@ class Recorder:
 
     def on_snapshot(self, snapshot: Observation) -> None:
         """Rig-thread callback: enqueue one step, never block."""
-        if self._writer is None:
+        if self._writer is None or self._failed.is_set():
             return
         try:
             prediction = self._prediction() if self._prediction is not None else None
@@ -103,8 +120,17 @@ class Recorder:
                 writer.add_step(**step, action=action, grasp_box_pred=prediction)
                 self._frames += 1
             except (RoboGraspError, OSError) as exc:
-                # Keep draining so the producer never blocks; the episode is marked bad.
-                self.error = f"recording failed: {exc}"
+                self._fail(writer, f"recording stopped, episode not saved: {exc}")
+                return
+
+    def _fail(self, writer: EpisodeWriter, message: str) -> None:
+        """Writer thread: stop this episode and free its disk space; the app goes on."""
+        self.error = message
+        self._failed.set()
+        with contextlib.suppress(OSError, RoboGraspError):
+            writer.discard()
+        if self._on_error is not None:
+            self._on_error(message)
 
     def _finish(self) -> EpisodeWriter | None:
         writer, self._writer = self._writer, None
@@ -112,6 +138,11 @@ class Recorder:
             self._queue.put(None)
             self._thread.join(timeout=30.0)
             self._thread = None
+        while True:  # a writer thread that gave up early leaves its backlog behind
+            try:
+                self._queue.get_nowait()
+            except queue.Empty:
+                break
         return writer
 
     def stop_and_save(self, success: bool, extra: dict[str, int] | None = None) -> Path | None:
@@ -120,13 +151,23 @@ class Recorder:
             writer = self._finish()
             if writer is None:
                 return None
-            if self._frames == 0 or self.error is not None:
-                writer.discard()
+            if self._frames == 0 or self.error is not None or self._failed.is_set():
+                with contextlib.suppress(OSError, RoboGraspError):
+                    writer.discard()
                 if self.error is None:
                     self.error = "nothing recorded: episode discarded"
                 return None
             attrs = {"dropped_frames": self._dropped, **(extra or {})}
-            path = writer.save(success, attrs)
+            try:
+                path = writer.save(success, attrs)
+            except OSError as exc:  # e.g. the disk filled up while closing the file
+                with contextlib.suppress(OSError, RoboGraspError):
+                    writer.discard()
+                self.error = f"saving failed, episode not saved: {exc}"
+                return None
+            except RoboGraspError as exc:  # closed and complete but not published
+                self.error = f"saving failed: {exc}"
+                return None
             self.last_saved = path
             self.saved.append(path)
             return path
@@ -135,7 +176,8 @@ class Recorder:
         with self._lock:
             writer = self._finish()
             if writer is not None:
-                writer.discard()
+                with contextlib.suppress(OSError, RoboGraspError):
+                    writer.discard()
 
     def status(self) -> RecorderStatus:
         return RecorderStatus(

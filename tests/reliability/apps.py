@@ -1,0 +1,172 @@
+"""Real processes for the reliability tests: `teleop-app` started as a subprocess and driven
+over its own API (keyboard messages on /ws, /api/status), and episode-writer workers."""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import signal
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+import aiohttp
+
+from tests.teleop_app.conftest import free_port, run_async
+
+ROOT = Path(__file__).resolve().parents[2]
+BANNER_END = "recording to"  # the last line of teleop-app's start-up banner
+# Run teleop-app's main() with every Python logger at DEBUG, so a test sees all it logs.
+DEBUG_MAIN = ("import logging, sys; logging.basicConfig(level=logging.DEBUG); "
+              "from teleop_app.cli import main; sys.exit(main(sys.argv[1:]))")
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("MUJOCO_GL", "egl")
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _limit_file_size(limit: int) -> None:
+    # Python ignores SIGXFSZ, so a write past the limit fails with EFBIG instead of killing.
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+
+class AppProcess:
+    """`teleop-app --sim` on free ports in its own process; stdout+stderr go to a file.
+
+    file_size_limit: RLIMIT_FSIZE for the process [bytes] (a "disk" that fills up).
+    """
+
+    def __init__(self, tmp: Path, out: Path, *, token: str | None = None,
+                 host: str = "127.0.0.1", fps: float = 20.0, debug_logging: bool = False,
+                 file_size_limit: int | None = None) -> None:
+        self.out = out
+        self.token = token
+        self.port, self.xr_port = free_port(), free_port()
+        self.log_path = tmp / f"app-{self.xr_port}.log"
+        args = ["--sim", "--task", "pick_big", "--xr-http", "--host", host,
+                "--port", str(self.port), "--xr-port", str(self.xr_port), "--out", str(out),
+                "--cert-dir", str(tmp / "certs"), "--fps", str(fps),
+                "--jobs-dir", str(tmp / "jobs")]
+        if token is not None:
+            args += ["--token", token]
+        cmd = ([sys.executable, "-c", DEBUG_MAIN, *args] if debug_logging
+               else [sys.executable, "-m", "teleop_app.cli", *args])
+        self._log = open(self.log_path, "wb")
+        preexec = (lambda: _limit_file_size(file_size_limit)) if file_size_limit else None
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, cwd=ROOT, env=_env(),
+                                     preexec_fn=preexec)
+        self._wait_ready()
+
+    # --- process ------------------------------------------------------------------------
+    def log(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def _wait_ready(self, timeout: float = 90.0) -> None:
+        deadline = time.monotonic() + timeout
+        while BANNER_END not in self.log():
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"teleop-app exited with {self.proc.returncode}:\n"
+                                   f"{self.log()}")
+            if time.monotonic() > deadline:
+                self.kill()
+                raise TimeoutError(f"teleop-app did not start:\n{self.log()}")
+            time.sleep(0.1)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def kill(self) -> None:
+        """SIGKILL: no handler runs, no file is closed (what a crash or power cut does)."""
+        if self.alive():
+            self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait(timeout=10)
+        self._log.close()
+
+    def stop(self) -> int:
+        """SIGTERM, the app's clean shutdown; returns the exit code."""
+        if self.alive():
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            code = self.proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            return -9
+        self._log.close()
+        return code
+
+    # --- API ----------------------------------------------------------------------------
+    @property
+    def base(self) -> str:
+        return f"http://127.0.0.1:{self.xr_port}"
+
+    def _query(self) -> str:
+        return f"?token={self.token}" if self.token else ""
+
+    def status(self) -> dict[str, Any]:
+        with urllib.request.urlopen(f"{self.base}/api/status{self._query()}",
+                                    timeout=5) as r:
+            return json.loads(r.read())
+
+    def press(self, key: str = " ") -> None:
+        """One key press on the keyboard page's WebSocket (space toggles recording)."""
+        async def send() -> None:
+            async with aiohttp.ClientSession() as s:
+                async with s.ws_connect(f"{self.base}/ws{self._query()}") as ws:
+                    await ws.send_str(json.dumps({"v": 1, "type": "key", "key": key}))
+                    await ws.receive(timeout=5)  # a status message: the press was read
+        run_async(send())
+
+    def wait_for(self, predicate: Any, timeout: float = 30.0) -> dict[str, Any]:
+        deadline = time.monotonic() + timeout
+        while True:
+            s = self.status()
+            if predicate(s):
+                return s
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"status never matched: {s}")
+            time.sleep(0.05)
+
+    def record(self, frames: int) -> dict[str, Any]:
+        """Start an episode and wait until it holds `frames` frames."""
+        self.press(" ")
+        return self.wait_for(lambda s: s["recording"] and s["frames"] >= frames)
+
+    def save(self) -> dict[str, Any]:
+        saved = self.status()["episodes_saved"]
+        self.press(" ")
+        return self.wait_for(lambda s: not s["recording"] and s["episodes_saved"] > saved)
+
+
+def http_status(url: str, headers: dict[str, str] | None = None,
+                method: str = "GET", body: bytes | None = None) -> int:
+    req = urllib.request.Request(url, headers=headers or {}, method=method, data=body)
+    try:
+        with urllib.request.urlopen(req, timeout=5) as r:
+            return int(r.status)
+    except urllib.error.HTTPError as exc:
+        return int(exc.code)
+
+
+def writer_worker(out: Path, worker: str, episodes: int, *, collide: bool = False,
+                  start_at: float | None = None,
+                  file_size_limit: int | None = None) -> subprocess.Popen[bytes]:
+    """`tests/reliability/episode_worker.py` in its own process (see there)."""
+    cmd = [sys.executable, "-m", "tests.reliability.episode_worker", str(out), worker,
+           str(episodes)]
+    if collide:
+        cmd.append("--collide")
+    if start_at is not None:
+        cmd += ["--start-at", repr(start_at)]
+    preexec = (lambda: _limit_file_size(file_size_limit)) if file_size_limit else None
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT,
+                            env=_env(), preexec_fn=preexec)
