@@ -328,7 +328,13 @@ class EpisodeWriter:
             return
         try:
             if self._file.id.valid:
-                self._file.close()
+                if self._state is _State.BROKEN:
+                    # After a failed write (ENOSPC, EFBIG, EIO) h5py's close(), which first
+                    # closes every open object, can crash HDF5 2.0 (a segfault); closing the
+                    # file id alone cannot (tests/reliability/test_disk_full.py).
+                    self._file.id.close()
+                else:
+                    self._file.close()
         finally:
             self._path.unlink(missing_ok=True)
             self._state = _State.DISCARDED

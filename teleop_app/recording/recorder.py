@@ -13,6 +13,7 @@ and the app goes on running; episodes saved before are never touched.
 from __future__ import annotations
 
 import contextlib
+import os
 import queue
 import threading
 import time
@@ -30,6 +31,30 @@ from robograsp.sim.observe import Observation
 ActionProvider = Callable[[], np.ndarray]
 PredictionProvider = Callable[[], np.ndarray]
 ErrorHandler = Callable[[str], None]
+# What closing a file on a full disk can raise (h5py turns some HDF5 failures into
+# RuntimeError); the partial file is unlinked regardless.
+_CLEANUP_ERRORS = (OSError, RuntimeError, RoboGraspError)
+
+
+def _drop(writer: EpisodeWriter) -> None:
+    """Discard an episode whose writes failed, without letting HDF5 hit the full disk again.
+
+    Closing an HDF5 file flushes its metadata; on a disk that is still full that flush fails
+    too, and HDF5 2.0 can then crash the whole process (seen: a segfault in H5Fclose after
+    ENOSPC). Truncating the partial file first gives its space back, so the close succeeds;
+    the file is deleted right after anyway.
+    """
+    with contextlib.suppress(OSError):
+        os.truncate(writer.path, 0)
+    with contextlib.suppress(*_CLEANUP_ERRORS):
+        writer.discard()
+
+
+def describe(exc: BaseException) -> str:
+    """A short reason: 'No space left on device (errno 28)' rather than HDF5's trace."""
+    if isinstance(exc, OSError) and exc.errno:
+        return f"{os.strerror(exc.errno)} (errno {exc.errno})"
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 QUEUE_STEPS = 64
 
 
@@ -84,7 +109,7 @@ class Recorder:
                 writer = EpisodeWriter(self.out_dir, meta, cameras,
                                        predictions=self._prediction is not None)
             except OSError as exc:  # e.g. the disk is full before the first frame
-                self.error = f"cannot start recording in {self.out_dir}: {exc}"
+                self.error = f"cannot start recording in {self.out_dir}: {describe(exc)}"
                 raise RoboGraspError(self.error) from exc
             self._failed.clear()
             self._writer = writer
@@ -120,15 +145,14 @@ class Recorder:
                 writer.add_step(**step, action=action, grasp_box_pred=prediction)
                 self._frames += 1
             except (RoboGraspError, OSError) as exc:
-                self._fail(writer, f"recording stopped, episode not saved: {exc}")
+                self._fail(writer, f"recording stopped, episode not saved: {describe(exc)}")
                 return
 
     def _fail(self, writer: EpisodeWriter, message: str) -> None:
         """Writer thread: stop this episode and free its disk space; the app goes on."""
         self.error = message
         self._failed.set()
-        with contextlib.suppress(OSError, RoboGraspError):
-            writer.discard()
+        _drop(writer)
         if self._on_error is not None:
             self._on_error(message)
 
@@ -152,7 +176,7 @@ class Recorder:
             if writer is None:
                 return None
             if self._frames == 0 or self.error is not None or self._failed.is_set():
-                with contextlib.suppress(OSError, RoboGraspError):
+                with contextlib.suppress(*_CLEANUP_ERRORS):
                     writer.discard()
                 if self.error is None:
                     self.error = "nothing recorded: episode discarded"
@@ -161,9 +185,8 @@ class Recorder:
             try:
                 path = writer.save(success, attrs)
             except OSError as exc:  # e.g. the disk filled up while closing the file
-                with contextlib.suppress(OSError, RoboGraspError):
-                    writer.discard()
-                self.error = f"saving failed, episode not saved: {exc}"
+                _drop(writer)
+                self.error = f"saving failed, episode not saved: {describe(exc)}"
                 return None
             except RoboGraspError as exc:  # closed and complete but not published
                 self.error = f"saving failed: {exc}"
@@ -176,7 +199,7 @@ class Recorder:
         with self._lock:
             writer = self._finish()
             if writer is not None:
-                with contextlib.suppress(OSError, RoboGraspError):
+                with contextlib.suppress(*_CLEANUP_ERRORS):
                     writer.discard()
 
     def status(self) -> RecorderStatus:

@@ -9,6 +9,7 @@ import resource
 import signal
 import subprocess
 import sys
+import threading
 import time
 import urllib.error
 import urllib.request
@@ -61,14 +62,23 @@ class AppProcess:
                else [sys.executable, "-m", "teleop_app.cli", *args])
         self._log = open(self.log_path, "wb")
         preexec = (lambda: _limit_file_size(file_size_limit)) if file_size_limit else None
-        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
+        # Output through a pipe (copied to the log here): a pipe is not subject to the
+        # child's file-size limit, a log file would be.
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, cwd=ROOT, env=_env(),
                                      preexec_fn=preexec)
+        self._copier = threading.Thread(target=self._copy_output, daemon=True)
+        self._copier.start()
         self._wait_ready()
+
+    def _copy_output(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self._log.write(line)
+            self._log.flush()
 
     # --- process ------------------------------------------------------------------------
     def log(self) -> str:
-        self._log.flush()
         return self.log_path.read_text(errors="replace")
 
     def _wait_ready(self, timeout: float = 90.0) -> None:
@@ -90,7 +100,7 @@ class AppProcess:
         if self.alive():
             self.proc.send_signal(signal.SIGKILL)
         self.proc.wait(timeout=10)
-        self._log.close()
+        self._copier.join(timeout=5)
 
     def stop(self) -> int:
         """SIGTERM, the app's clean shutdown; returns the exit code."""
@@ -101,7 +111,7 @@ class AppProcess:
         except subprocess.TimeoutExpired:
             self.kill()
             return -9
-        self._log.close()
+        self._copier.join(timeout=5)
         return code
 
     # --- API ----------------------------------------------------------------------------

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import h5py
+import pytest
 
 from robograsp.data import schema
 from robograsp.data.check import check_dataset
@@ -27,6 +28,7 @@ def dataset_check_cli(out: Path) -> subprocess.CompletedProcess[str]:
                            "--json"], capture_output=True, text=True, cwd=ROOT, timeout=60)
 
 
+@pytest.mark.slow
 def test_kill_9_mid_episode_keeps_saved_episodes_and_quarantines_the_partial(
         tmp_path: Path) -> None:
     out = tmp_path / "rec"
