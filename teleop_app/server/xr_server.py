@@ -100,7 +100,9 @@ class XRServer:
                     except XRMessageError as exc:
                         self.rejected += 1
                         self.last_reject_reason = str(exc)
-                elif msg.type == WSMsgType.ERROR:
+                elif msg.type == WSMsgType.ERROR:  # e.g. a message over max_msg_size
+                    self.rejected += 1
+                    self.last_reject_reason = f"connection closed: {msg.data}"
                     break
         finally:
             sender.cancel()

@@ -1,0 +1,256 @@
+"""Fuzzing the two ways in (hypothesis): the XR WebSocket of a running app, and the bus
+command key of a running arm node. Malformed JSON, wrong types, NaN/Inf, huge values,
+oversized messages and floods: the app keeps running, counts every reject, and the robot
+target never moves on a rejected message."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import aiohttp
+import numpy as np
+import pytest
+import zenoh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from robograsp.bus.protocol import ArmCommand, ArmState, BusMessageError, Keys
+from robograsp.bus.session import BusConfig, open_session
+from robograsp.nodes.arm_node import ArmNode, ArmNodeConfig
+from robograsp.nodes.sim_arm import SimArmConfig, SimArmDriver
+from robograsp.sim.robot_spec import load_robot_spec
+from teleop_app.app import TeleopApp
+from teleop_app.teleop.keyboard import is_key_message
+from teleop_app.teleop.xr_messages import MAX_MESSAGE_BYTES, XRMessageError, parse_xr_frame
+from tests.teleop_app.conftest import free_port, run_async, start_app
+from tests.teleop_app.test_xr_websocket import xr_frame
+
+P0 = [0.0, 1.2, -0.3]
+MOVED = [0.0, 1.2, -0.36]  # 6 cm forward: followed if a message carrying it got through
+HOLD_MM = 1.0
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TeleopApp]:
+    running = start_app(tmp_path_factory.mktemp("fuzz"))
+    yield running
+    running.stop()
+
+
+def _moving_frame() -> dict[str, Any]:
+    return json.loads(xr_frame(1, MOVED, squeeze=1.0))
+
+
+def _set(msg: dict[str, Any], path: tuple[str, ...], value: object) -> dict[str, Any]:
+    node: Any = msg
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return msg
+
+
+FIELDS = [("v",), ("type",), ("seq",), ("t",), ("head",), ("head", "p"), ("controllers",),
+          ("controllers", "right"), ("controllers", "right", "p"),
+          ("controllers", "right", "q"), ("controllers", "right", "buttons"),
+          ("controllers", "right", "axes")]
+BAD_VALUES = st.one_of(
+    st.sampled_from([None, True, "1", [], {}, -1, 2, 1e308, -1e308, float("nan"),
+                     float("inf"), [float("nan")] * 3, [1e9, 0, 0], [0, 0, 0, 5.0],
+                     [0, 0], ["a", "b", "c"], [True, False, True], list(range(40))]),
+    st.text(max_size=20), st.integers(), st.floats(),
+    st.lists(st.floats(), max_size=6))
+
+
+@st.composite
+def bad_message(draw: st.DrawFn) -> str | bytes:
+    kind = draw(st.sampled_from(["field", "field", "field", "text", "bytes", "padded",
+                                 "hand", "key"]))
+    if kind == "field":
+        msg = _set(_moving_frame(), draw(st.sampled_from(FIELDS)), draw(BAD_VALUES))
+        return json.dumps(msg)  # NaN / Infinity as JS literals: what a buggy client sends
+    if kind == "text":
+        return draw(st.text(max_size=200))
+    if kind == "bytes":
+        return draw(st.binary(max_size=200))
+    if kind == "padded":  # valid content, but over the message size limit
+        return json.dumps({**_moving_frame(), "pad": "x" * (MAX_MESSAGE_BYTES + 1)})
+    if kind == "hand":
+        msg = _moving_frame()
+        msg["controllers"][draw(st.sampled_from(["Right", "both", ""]))] = \
+            msg["controllers"].pop("right")
+        return json.dumps(msg)
+    return json.dumps({"v": draw(st.sampled_from([0, 2, "1", None])), "type": "key",
+                       "key": draw(st.sampled_from(["w", "nope", " "]))})
+
+
+def _rejected_locally(raw: str | bytes) -> bool:
+    if is_key_message(raw) is not None:
+        return True  # key messages with a bad version are rejected by parse_key
+    try:
+        parse_xr_frame(raw)
+    except XRMessageError:
+        return True
+    return False
+
+
+async def _status(session: aiohttp.ClientSession, app: TeleopApp) -> dict[str, Any]:
+    async with session.get(f"http://127.0.0.1:{app.cfg.xr_port}/api/status") as r:
+        return dict(await r.json())
+
+
+async def _engaged(ws: aiohttp.ClientWebSocketResponse, n: int = 8) -> None:
+    for k in range(n):
+        await ws.send_str(xr_frame(k, P0, squeeze=1.0))
+        await asyncio.sleep(1 / 90)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(batch=st.lists(bad_message().filter(_rejected_locally), min_size=1,
+                    max_size=12))
+def test_rejected_ws_messages_are_counted_and_never_move_the_target(
+        app: TeleopApp, batch: list[str | bytes]) -> None:
+
+    async def scenario() -> None:
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(f"http://127.0.0.1:{app.cfg.xr_port}/ws") as ws:
+                await _engaged(ws)
+                before = await _status(session, app)
+                assert before["engaged"]
+                for raw in batch:  # interleaved with the steady (engaged) stream
+                    if isinstance(raw, bytes):
+                        await ws.send_bytes(raw)
+                    else:
+                        await ws.send_str(raw)
+                    await ws.send_str(xr_frame(99, P0, squeeze=1.0))
+                await _engaged(ws, 4)
+                after = await _status(session, app)
+        assert after["rejected_messages"] - before["rejected_messages"] == len(batch)
+        moved = np.abs(np.subtract(after["target_pos"], before["target_pos"])).max()
+        assert moved * 1000 < HOLD_MM, (moved, batch)
+    run_async(scenario())
+
+
+def test_floods_and_oversized_messages_leave_the_app_running(app: TeleopApp) -> None:
+    flood = 3000
+
+    async def scenario() -> None:
+        async with aiohttp.ClientSession() as session:
+            base = f"http://127.0.0.1:{app.cfg.xr_port}"
+            before = await _status(session, app)
+            async with session.ws_connect(f"{base}/ws") as ws:
+                await _engaged(ws)
+                start = await _status(session, app)
+                bad = json.dumps(_set(_moving_frame(), ("controllers", "right", "p"),
+                                      [float("nan"), 0, 0]))
+                t0 = time.monotonic()
+                for _ in range(flood):
+                    await ws.send_str(bad)
+                await _engaged(ws, 4)
+                during = await _status(session, app)
+                rate = flood / (time.monotonic() - t0)
+            # Over aiohttp's frame limit: the server closes that connection (1009) ...
+            async with session.ws_connect(f"{base}/ws") as ws:
+                await ws.send_str("x" * (4 * MAX_MESSAGE_BYTES + 1))
+                closed = await ws.receive(timeout=5)
+                while closed.type not in (aiohttp.WSMsgType.CLOSE, aiohttp.WSMsgType.CLOSED):
+                    closed = await ws.receive(timeout=5)
+            await asyncio.sleep(0.2)
+            after = await _status(session, app)  # ... and goes on serving everyone else
+            async with session.ws_connect(f"{base}/ws") as ws:
+                await _engaged(ws)
+        assert during["rejected_messages"] - start["rejected_messages"] == flood, rate
+        assert after["rejected_messages"] - before["rejected_messages"] == flood + 1
+        assert np.abs(np.subtract(during["target_pos"], start["target_pos"])).max() < 1e-3
+        # Shared 2-core CI box: a flood costs the loop some rate (the speed limit is per tick,
+        # so a slower loop is still a safe one); docs/reliability.md has the figures.
+        assert during["loop_hz"] > 0.5 * app.cfg.control_hz, (during["loop_hz"], rate)
+    run_async(scenario())
+
+
+# --- the bus -------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def arm_node() -> Iterator[tuple[zenoh.Session, Keys, ArmNode]]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    keys = Keys(f"fuzz-{uuid.uuid4().hex[:12]}")
+    hub = open_session(BusConfig(keys.prefix, listen=(endpoint,)))
+    node_session = open_session(BusConfig.node(keys.prefix, connect=(endpoint,)))
+    driver = SimArmDriver(load_robot_spec("rg6"), SimArmConfig("pick_big"))
+    node = ArmNode(node_session, keys, driver, ArmNodeConfig("rg6", command_timeout=0.2))
+    node.start()
+    try:
+        yield hub, keys, node
+    finally:
+        node.stop()
+        node_session.close()
+        hub.close()
+
+
+def _command_json() -> dict[str, Any]:
+    return json.loads(ArmCommand(np.full(6, 0.3), 1.0, 7, time.time()).encode())
+
+
+CMD_FIELDS = ["v", "type", "seq", "stamp", "gripper", "q"]
+
+
+@st.composite
+def bad_payload(draw: st.DrawFn) -> bytes:
+    kind = draw(st.sampled_from(["field", "field", "drop", "bytes", "huge"]))
+    msg = _command_json()
+    if kind == "field":
+        msg[draw(st.sampled_from(CMD_FIELDS))] = draw(BAD_VALUES)
+    elif kind == "drop":
+        msg.pop(draw(st.sampled_from(CMD_FIELDS)))
+    elif kind == "bytes":
+        return draw(st.binary(max_size=300))
+    else:
+        msg["pad"] = "x" * (64 * 1024 + 1)
+    return json.dumps(msg).encode()
+
+
+def _rejected_by_protocol(raw: bytes) -> bool:
+    try:
+        ArmCommand.decode(raw, 6)
+    except BusMessageError:
+        return True
+    return False
+
+
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(batch=st.lists(bad_payload().filter(_rejected_by_protocol), min_size=1,
+                    max_size=10))
+def test_rejected_bus_commands_are_counted_and_never_reach_the_arm(
+        arm_node: tuple[zenoh.Session, Keys, ArmNode], batch: list[bytes]) -> None:
+    hub, keys, node = arm_node
+    applied, rejected = node.applied, node.rejected
+    publisher = hub.declare_publisher(keys.arm_command("rg6"))
+    try:
+        for raw in batch:
+            publisher.put(raw)
+        deadline = time.monotonic() + 5.0
+        while node.rejected < rejected + len(batch):
+            assert time.monotonic() < deadline, (node.rejected - rejected, len(batch))
+            time.sleep(0.005)
+    finally:
+        publisher.undeclare()
+    assert node.applied == applied and node.rejected == rejected + len(batch)
+    assert node.holding  # never commanded: still holding where it is
+
+
+def test_a_valid_command_still_moves_the_arm_after_the_fuzzing(
+        arm_node: tuple[zenoh.Session, Keys, ArmNode]) -> None:
+    """The counterpart: the node above was listening all along (not deaf)."""
+    hub, keys, node = arm_node
+    applied = node.applied
+    hub.put(keys.arm_command("rg6"), ArmCommand(np.zeros(6), 0.0, 1, time.time()).encode())
+    deadline = time.monotonic() + 5.0
+    while node.applied == applied:
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+    assert ArmState  # the state type the node publishes (see tests/nodes)
