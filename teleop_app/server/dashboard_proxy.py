@@ -18,6 +18,8 @@ from teleop_app.server.background import BackgroundServer
 
 HOP_BY_HOP = {"connection", "keep-alive", "transfer-encoding", "upgrade", "content-length",
               "content-encoding", "host"}
+# The credentials stop here: viser needs none, and its server logs request headers at DEBUG.
+NOT_FORWARDED = HOP_BY_HOP | {"authorization", "cookie"}
 
 
 class DashboardProxy:
@@ -38,7 +40,7 @@ class DashboardProxy:
         if request.headers.get("Upgrade", "").lower() == "websocket":
             return await self._proxy_ws(request)
         url = f"http://{self.upstream}{request.rel_url.path}"
-        headers = {k: v for k, v in request.headers.items() if k.lower() not in HOP_BY_HOP}
+        headers = {k: v for k, v in request.headers.items() if k.lower() not in NOT_FORWARDED}
         async with self.session.request(request.method, url, headers=headers,
                                          data=await request.read()) as upstream:
             body = await upstream.read()
