@@ -1,11 +1,15 @@
 """Detector training with `robograsp detector train`'s defaults, per task: held-out mAP50
 per epoch, plotted to docs/images/detector_training.png.
 
-    python -m benchmarks.detector_training --work /tmp/dettrain      # ~40 min on 2 cores
+    python -m benchmarks.detector_training --work /tmp/dettrain      # ~50 min on 2 cores
+    python -m benchmarks.detector_training --work /tmp/dettrain --tasks pick_cup
     python -m benchmarks.detector_training --work /tmp/dettrain --plot-only
 
-Per task: 30 seeded expert episodes (`robograsp collect --seed 1`), 400 frames exported
-(`detector export`, 80/20 split by episode), then `detector train --json` with defaults.
+Per task: 50 seeded expert episodes (`robograsp collect --seed 1`), 500 frames exported
+(`detector export`: 10 per episode, 80/20 split by episode stratified by target), then
+`detector train --json` with defaults (other arguments are passed on to `detector train`,
+e.g. `--imgsz 416`). Episodes and datasets already in WORK are reused; each task's result
+is printed and written to WORK/result_TASK.json as it finishes.
 """
 
 from __future__ import annotations
@@ -27,18 +31,21 @@ def _cli(*args: str) -> str:
     return out.stdout.strip().splitlines()[-1]
 
 
-def run(work: Path) -> dict[str, dict[str, object]]:
+def run(work: Path, tasks: tuple[str, ...] = TASKS, episodes: int = 50, frames: int = 500,
+        train_args: tuple[str, ...] = ()) -> dict[str, dict[str, object]]:
     results = {}
-    for task in TASKS:
-        episodes, data, out = work / "episodes" / task, work / f"yolo_{task}", work / f"run_{task}"
-        if not episodes.is_dir():
-            _cli("collect", "--task", task, "--episodes", "30", "--seed", "1", "--out",
-                 str(episodes), "--json")
+    for task in tasks:
+        eps, data, out = work / "episodes" / task, work / f"yolo_{task}", work / f"run_{task}"
+        if not eps.is_dir():
+            _cli("collect", "--task", task, "--episodes", str(episodes), "--seed", "1",
+                 "--out", str(eps), "--json")
         if not (data / "data.yaml").is_file():
-            _cli("detector", "export", str(episodes), "--out", str(data), "--frames", "400",
+            _cli("detector", "export", str(eps), "--out", str(data), "--frames", str(frames),
                  "--json")
         results[task] = json.loads(_cli("detector", "train", "--data", str(data), "--out",
-                                        str(out), "--json"))
+                                        str(out), *train_args, "--json"))
+        (work / f"result_{task}.json").write_text(json.dumps(results[task]) + "\n")
+        print(task, json.dumps(results[task]), flush=True)
     return results
 
 
@@ -78,10 +85,14 @@ def plot(data: dict[str, list[tuple[int, float]]], path: Path = PLOT) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.detector_training")
     parser.add_argument("--work", type=Path, required=True)
+    parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
+    parser.add_argument("--episodes", type=int, default=50, help="collected per task")
+    parser.add_argument("--frames", type=int, default=500, help="exported per task")
     parser.add_argument("--plot-only", action="store_true")
-    args = parser.parse_args()
+    args, train_args = parser.parse_known_args()
     if not args.plot_only:
-        print(json.dumps(run(args.work)))
+        print(json.dumps(run(args.work, tuple(args.tasks), args.episodes, args.frames,
+                             tuple(train_args))))
     plot(curves(args.work))
     print(f"wrote {PLOT}")
     return 0
