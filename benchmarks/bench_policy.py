@@ -90,11 +90,12 @@ def bench_policy(robot: RobotSpec, sizes: Sizes, tmp_root: Path | None,
         collect(CollectConfig(task="pick_big", episodes=5, out=episodes, seed=2),
                 progress=False)
         cases = []
+        threads = sizes.policy_threads or tuple(sorted({1, cores}))
         plan = [("cpu", p, th, sizes.policy_train_steps, sizes.policy_act_calls, None)
-                for p in ("dp", "robograsp") for th in sorted({1, cores})]
+                for p in ("dp", "robograsp") for th in threads]
         # The paper preset on a CPU is for reference only: 3 steps at batch 8 (its batch of
         # 64 takes minutes a step here); the table names the batch used.
-        plan += [("paper", "robograsp", cores, 3, max(3, sizes.policy_act_calls // 5), 8)]
+        plan += [("paper", "robograsp", max(threads), 3, max(3, sizes.policy_act_calls // 5), 8)]
         for name, policy, threads, steps, acts, batch in plan:
             log(f"policy: {name} {policy}, {threads} thread(s), {steps} steps")
             cases.append(_case(episodes, scratch, name, policy, threads, steps, acts, device,

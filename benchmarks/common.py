@@ -49,6 +49,7 @@ class Sizes:
     detector_episodes: int = 5  # recorded pick_goods episodes to train and infer on
     policy_train_steps: int = 40  # timed optimiser steps of the cpu preset (paper: 1/5)
     policy_act_calls: int = 30  # timed Policy.act() calls per preset
+    policy_threads: tuple[int, ...] = ()  # torch threads to time; () = 1 and all cores
 
 
 FULL = Sizes(200, 300, 3.0, 10.0, 2, 5, EXPERT_EPISODES, 300, 5)

@@ -32,6 +32,7 @@ from __future__ import annotations
 import robograsp  # noqa: F401  (sets MUJOCO_GL before anything imports mujoco)
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -75,12 +76,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "benchmarks/results_quick.json with --quick)")
     parser.add_argument("--tmp", type=Path, default=None,
                         help="folder for the recording and detector benchmarks' scratch files")
+    parser.add_argument("--policy-threads", default=None,
+                        help="torch thread counts the policy benchmark times, e.g. 1 or 1,2 "
+                             "(default: 1 and all cores; on a busy machine use 1)")
     args = parser.parse_args(argv)
     chosen = [b.strip() for b in args.only.split(",") if b.strip()]
     unknown = sorted(set(chosen) - set(BENCHMARKS))
     if unknown:
         parser.error(f"unknown benchmark(s) {', '.join(unknown)}; valid: {', '.join(BENCHMARKS)}")
     sizes = QUICK if args.quick else FULL
+    if args.policy_threads:
+        sizes = dataclasses.replace(sizes, policy_threads=tuple(
+            int(t) for t in args.policy_threads.split(",")))
     out = args.out or HERE / ("results_quick.json" if args.quick else "results.json")
 
     robot = load_robot_spec("rg6")
