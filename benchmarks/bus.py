@@ -95,8 +95,12 @@ def _worker(kind: str, endpoint: str, prefix: str) -> None:
     session.close()
 
 
-def _round_trips(session, keys: Keys, arm: str, seconds: float, rate: float = 200.0
+def _round_trips(session, keys: Keys, arm: str, seconds: float, rate: float = 200.0,
+                 node_pid: int | None = None, cpu: dict | None = None
                  ) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Round-trip times [ms]; with `cpu`, also fills in the CPU cost of the sending loop:
+    this process (publishing + receiving states) and the node `node_pid`, in percent of one
+    core over the timed window."""
     sent: dict[int, float] = {}
     rtt: list[float] = []
     last = [-1]
@@ -123,12 +127,19 @@ def _round_trips(session, keys: Keys, arm: str, seconds: float, rate: float = 20
     pub = session.declare_publisher(keys.arm_command(arm), express=True)
     n = int(seconds * rate)
     t0 = time.perf_counter()
+    own0 = time.process_time()
+    node0 = _cpu_seconds(node_pid) if node_pid else 0.0
     for seq in range(n):
         sent[seq] = time.perf_counter()
         pub.put(ArmCommand(q, 0.0, seq, time.time()).encode())
         delay = t0 + (seq + 1) / rate - time.perf_counter()
         if delay > 0:
             time.sleep(delay)
+    if cpu is not None:
+        wall = time.perf_counter() - t0
+        cpu["app_cpu_percent"] = round(100 * (time.process_time() - own0) / wall, 1)
+        if node_pid:
+            cpu["node_cpu_percent"] = round(100 * (_cpu_seconds(node_pid) - node0) / wall, 1)
     time.sleep(0.2)
     inbox.close()
     pub.undeclare()
@@ -168,16 +179,18 @@ def main() -> None:
     out: dict[str, object] = {"seconds": args.seconds, "load_before": os.getloadavg()[0]}
     try:
         echo = _spawn([*me, "--worker", "echo"])
-        ms = _round_trips(session, keys, "bench", args.seconds)
-        out["echo_round_trip"] = _stats(ms, int(args.seconds * 200))
+        cpu: dict[str, float] = {}
+        ms = _round_trips(session, keys, "bench", args.seconds, node_pid=echo.pid, cpu=cpu)
+        out["echo_round_trip"] = {**_stats(ms, int(args.seconds * 200)), **cpu}
         echo.communicate(timeout=10)
 
         arm = subprocess.Popen([sys.executable, "-m", "robograsp.cli", "arm-node", "--sim",
                                 "--task", "pick_big", "--name", "bench", "--zenoh-connect",
                                 endpoint, "--zenoh-prefix", prefix],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        ms = _round_trips(session, keys, "bench", args.seconds)
-        out["sim_arm_command_to_state"] = _stats(ms, int(args.seconds * 200))
+        cpu = {}
+        ms = _round_trips(session, keys, "bench", args.seconds, node_pid=arm.pid, cpu=cpu)
+        out["sim_arm_command_to_state"] = {**_stats(ms, int(args.seconds * 200)), **cpu}
         arm.terminate()
         arm.wait(timeout=10)
 
