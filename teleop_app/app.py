@@ -15,6 +15,7 @@ import socket
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +41,7 @@ from teleop_app.jobs.manager import JobManager
 from teleop_app.control.loop import ControlLoop, LoopConfig
 from teleop_app.perception.live_detector import LiveDetector
 from teleop_app.perception.prompt import PromptBox
+from teleop_app.policy_run.runner import PolicyRunner
 from teleop_app.recording.recorder import Recorder
 from teleop_app.recording.recovery import quarantine_abandoned
 from teleop_app.robots.sim import SimRobot
@@ -118,6 +120,7 @@ class TeleopApp:
                                   routes=(JobsAPI(self.jobs).register,))
         self.message = self.recovery.notice
         self.prompt: PromptBox | None = None  # the operator's prompt box (dashboard)
+        self.runner = PolicyRunner(self)  # closed-loop policy runs (policy_run/)
         self._lock = threading.RLock()
         self.dashboard: Any = None
         self.proxy: DashboardProxy | None = None
@@ -147,6 +150,7 @@ class TeleopApp:
                 self.dashboard = Dashboard(self, self.cfg.host, self.cfg.port)
 
     def stop(self) -> None:
+        self.runner.stop()
         if self.recorder.recording:
             self.recorder.discard()
         if self.proxy is not None:
@@ -195,7 +199,10 @@ class TeleopApp:
         self._monitors = None
         self.message = f"error: {message}"
 
-    def start_recording(self) -> Path:
+    def start_recording(self, source: str = "teleop",
+                        human: Callable[[], bool] | None = None) -> Path:
+        """source: "teleop", or "policy" for a policy run, whose `human` says per step
+        whether the operator has taken over (recorded as /action_human)."""
         with self._lock:
             twin = self.robot.twin
             task = twin.task
@@ -203,7 +210,7 @@ class TeleopApp:
             if task.prompted and self.prompt is not None:
                 prompt = self.prompt.grasp_box()
             meta = EpisodeMeta(
-                task=task.name, target=twin.target, robot=twin.robot.name, source="teleop",
+                task=task.name, target=twin.target, robot=twin.robot.name, source=source,
                 fps=self.rig.fps, class_names=task.class_names, action_layout=ACTION_LAYOUT,
                 joint_names=twin.robot.arm_joints, object_names=twin.objects,
                 prompt_box=prompt, seed=self.cfg.seed,
@@ -215,7 +222,7 @@ class TeleopApp:
                                   GraspMonitor(twin, twin.target))
             if self.live is not None:
                 self.live.prompt_class = twin.target if task.prompted else None
-            path = self.recorder.start(meta, cameras)
+            path = self.recorder.start(meta, cameras, human=human)
             self.message = "recording"
             return path
 
@@ -332,6 +339,7 @@ class TeleopApp:
             "detector_box": [round(float(v), 4) for v in self.live.best_box()]
             if self.live else None,
             "prompt": self.prompt.to_json() if self.prompt is not None else None,
+            "policy_run": self.runner.status(),
             "time": time.time(),
         }
 

@@ -25,7 +25,8 @@ _JPEG_EOI = b"\xff\xd9"
 
 
 def _check_arrays(ep: EpisodeReader, problems: list[str]) -> int | None:
-    """Check STEP_ARRAYS (+ the optional predicted box); returns T, or None if unknown."""
+    """Check STEP_ARRAYS (+ the optional predicted box and human marks); returns T, or None
+    if unknown."""
     arrays: dict[str, np.ndarray] = {}
     expected = ep.meta.step_shapes()
     for name in schema.STEP_ARRAYS:
@@ -33,12 +34,13 @@ def _check_arrays(ep: EpisodeReader, problems: list[str]) -> int | None:
             arrays[name] = ep.array(name)
         except EpisodeError as exc:
             problems.append(exc.reason)
-    if ep.has(schema.GRASP_BOX_PRED):
-        expected[schema.GRASP_BOX_PRED] = (6,)
-        try:
-            arrays[schema.GRASP_BOX_PRED] = ep.array(schema.GRASP_BOX_PRED)
-        except EpisodeError as exc:
-            problems.append(exc.reason)
+    for name, trailing in ((schema.GRASP_BOX_PRED, (6,)), (schema.ACTION_HUMAN, ())):
+        if ep.has(name):  # optional datasets
+            expected[name] = trailing
+            try:
+                arrays[name] = ep.array(name)
+            except EpisodeError as exc:
+                problems.append(exc.reason)
 
     # T is defined by the timestamps; without them, by the first array present.
     ref = arrays.get(schema.TIMESTAMPS)

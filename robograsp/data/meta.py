@@ -121,6 +121,9 @@ def range_problems(name: str, values: np.ndarray, n_classes: int,
         return gripper_problems(values)
     if name == schema.EE_POSE:
         return quat_problems(values)
+    if name == schema.ACTION_HUMAN:
+        bad = (values != 0.0) & (values != 1.0)
+        return ["human mark is neither 0 nor 1" + _where(bad)] if bad.any() else []
     return []
 
 

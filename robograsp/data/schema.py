@@ -37,6 +37,9 @@ attrs (file root)
 /observations/grasp_box_pred float64 (T, 6) optional: the detector's box per step (class ids
                             in class_names), from `detector label` or the app's live detector
 /action                     float64 (T, A) commanded action, columns per action_layout
+/action_human               float64 (T,) optional, in source="policy" episodes: 1 where the
+                            operator had taken over (the step's action is human), 0 where
+                            the policy commanded it
 /timestamps                 float64 (T,) seconds since the episode started
 """
 
@@ -87,6 +90,7 @@ GRASP_BOX_PRED: Final = "observations/grasp_box_pred"  # written by the detector
 OBJECT_BOXES: Final = "observations/object_boxes"
 OBJECT_POSES: Final = "observations/object_poses"
 ACTION: Final = "action"
+ACTION_HUMAN: Final = "action_human"  # policy runs with take-over, optional
 TIMESTAMPS: Final = "timestamps"
 
 IMAGE_ENCODING: Final = "jpeg"

@@ -95,7 +95,7 @@ class EpisodeWriter:
     """
 
     def __init__(self, out_dir: Path, meta: EpisodeMeta, cameras: Mapping[str, CameraInfo],
-                 predictions: bool = False) -> None:
+                 predictions: bool = False, human_marks: bool = False) -> None:
         """Create `out_dir/<task>_<YYYYmmddTHHMMSS>_<hex6>.hdf5.partial` (never overwriting).
 
         Args:
@@ -104,6 +104,8 @@ class EpisodeWriter:
             cameras: camera name -> CameraInfo; keys must equal the infos' names.
             predictions: also record a live detector's box per step
                 (/observations/grasp_box_pred; `add_step(grasp_box_pred=...)` then required).
+            human_marks: also record per step whether the operator had taken over from a
+                policy (/action_human; `add_step(human=...)` then required).
         """
         if not _TASK_NAME.fullmatch(meta.task):
             raise ConfigError(f"task {meta.task!r} cannot be used in a file name; use "
@@ -114,6 +116,7 @@ class EpisodeWriter:
         self._meta = meta
         self._cameras = dict(cameras)
         self._predictions = predictions
+        self._human_marks = human_marks
         self._n_steps = 0
         self._last_timestamp = -np.inf
         out_dir = Path(out_dir)
@@ -168,6 +171,8 @@ class EpisodeWriter:
         shapes = self._meta.step_shapes()
         if self._predictions:
             shapes[schema.GRASP_BOX_PRED] = (6,)
+        if self._human_marks:
+            shapes[schema.ACTION_HUMAN] = ()
         return shapes
 
     @property
@@ -219,7 +224,8 @@ class EpisodeWriter:
                  extrinsics: Mapping[str, np.ndarray], qpos: np.ndarray, ee_pose: np.ndarray,
                  gripper: float | np.ndarray, grasp_box: np.ndarray, object_boxes: np.ndarray,
                  object_poses: np.ndarray, action: np.ndarray, timestamp: float,
-                 grasp_box_pred: np.ndarray | None = None) -> None:
+                 grasp_box_pred: np.ndarray | None = None,
+                 human: bool | None = None) -> None:
         """Append one control step. Everything is validated before anything is written.
 
         Args:
@@ -230,6 +236,7 @@ class EpisodeWriter:
             object_boxes: (K, 6); object_poses: (K, 7) in the base frame.
             action: (A,) commanded action; timestamp: seconds since the start, non-decreasing.
             grasp_box_pred: (6,) the live detector's box, when opened with predictions=True.
+            human: whether the operator commanded this step, when opened with human_marks=True.
 
         Raises EpisodeError naming the field on a bad value, or if the writer is not open.
         """
@@ -249,8 +256,13 @@ class EpisodeWriter:
             schema.OBJECT_POSES: object_poses, schema.ACTION: action,
             schema.TIMESTAMPS: timestamp,
         }
+        if (human is not None) != self._human_marks:
+            raise self._fail("add_step: human must be given exactly when the writer was "
+                             "opened with human_marks=True")
         if grasp_box_pred is not None:
             values[schema.GRASP_BOX_PRED] = grasp_box_pred
+        if human is not None:
+            values[schema.ACTION_HUMAN] = float(bool(human))
         arrays = {name: self._array(name, v, shapes[name]) for name, v in values.items()}
         for name, arr in arrays.items():
             problems = range_problems(name, arr, len(self._meta.class_names), ("object",))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -25,6 +26,14 @@ from teleop_app.timing import FixedRate, RateMeter
 from teleop_app.teleop.xr_messages import SQUEEZE, TRIGGER
 
 PRESS = 0.5
+
+
+class Autopilot(Protocol):
+    """A planned source below the operator (a policy run, teleop_app/policy_run/)."""
+
+    def propose(self, now: float, human: bool) -> tuple[FloatArray, float, float] | None:
+        """Called every tick with whether the headset or gizmo is driving now (a take-over);
+        returns (tool position (3,) [m], gripper 0..1, age [s]) or None to stay out."""
 
 
 @dataclass(frozen=True)
@@ -72,6 +81,7 @@ class ControlLoop:
         self.gripper = 0.0
         self.source = "none"
         self.allow_engage = True  # cleared by the app to refuse engaging
+        self.autopilot: Autopilot | None = None  # set by a policy run; the operator wins
         self.arm_lost = not robot.ready  # re-seed from the arm's state once it is ready
         self._lock = threading.Lock()
         self._gizmo_target: Pose | None = None
@@ -200,6 +210,14 @@ class ControlLoop:
             source = "xr" if desired is not None else "none"
             if desired is None and self._gizmo_target is not None and self.allow_engage:
                 desired, age, source = self._gizmo_step_towards(self._gizmo_target), 0.0, "gizmo"
+            autopilot = self.autopilot
+            if autopilot is not None:
+                proposal = autopilot.propose(now, desired is not None)
+                if proposal is not None and desired is None:
+                    # Like the gizmo, a plan: fed on the way so only glitches count as jumps.
+                    desired = self._gizmo_step_towards(Pose.make(proposal[0], TOP_DOWN))
+                    gripper, age, source = proposal[1], proposal[2], "policy"
+                    self._gizmo_gripper = None  # a take-over keeps the policy's gripper
             if not self.allow_engage:
                 self.clutch.release()
                 desired = None

@@ -31,6 +31,7 @@ from robograsp.sim.observe import Observation
 ActionProvider = Callable[[], np.ndarray]
 PredictionProvider = Callable[[], np.ndarray]
 ErrorHandler = Callable[[str], None]
+HumanMark = Callable[[], bool]  # policy runs: has the operator taken over right now?
 # What closing a file on a full disk can raise (h5py turns some HDF5 failures into
 # RuntimeError); the partial file is unlinked regardless.
 _CLEANUP_ERRORS = (OSError, RuntimeError, RoboGraspError)
@@ -82,8 +83,10 @@ class Recorder:
         self._prediction = prediction
         self._on_error = on_error
         self._failed = threading.Event()  # the writer thread gave up on this episode
-        self._queue: queue.Queue[tuple[Observation, np.ndarray, np.ndarray | None] | None] = (
+        self._queue: queue.Queue[
+            tuple[Observation, np.ndarray, np.ndarray | None, bool | None] | None] = (
             queue.Queue(QUEUE_STEPS))
+        self._human: HumanMark | None = None
         self._writer: EpisodeWriter | None = None
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
@@ -99,7 +102,10 @@ class Recorder:
     def recording(self) -> bool:
         return self._writer is not None and not self._failed.is_set()
 
-    def start(self, meta: EpisodeMeta, cameras: dict[str, CameraInfo]) -> Path:
+    def start(self, meta: EpisodeMeta, cameras: dict[str, CameraInfo],
+              human: HumanMark | None = None) -> Path:
+        """human: for policy runs, whether the operator has taken over, read with every
+        step (recorded as /action_human when given)."""
         with self._lock:
             if self._writer is not None and not self._failed.is_set():
                 raise RoboGraspError("already recording; stop or discard first")
@@ -107,11 +113,13 @@ class Recorder:
             self.error = None
             try:
                 writer = EpisodeWriter(self.out_dir, meta, cameras,
-                                       predictions=self._prediction is not None)
+                                       predictions=self._prediction is not None,
+                                       human_marks=human is not None)
             except OSError as exc:  # e.g. the disk is full before the first frame
                 self.error = f"cannot start recording in {self.out_dir}: {describe(exc)}"
                 raise RoboGraspError(self.error) from exc
             self._failed.clear()
+            self._human = human
             self._writer = writer
             self._frames = self._dropped = 0
             self._first_stamp = None
@@ -127,7 +135,8 @@ class Recorder:
             return
         try:
             prediction = self._prediction() if self._prediction is not None else None
-            self._queue.put_nowait((snapshot, self._action(), prediction))
+            human = self._human() if self._human is not None else None
+            self._queue.put_nowait((snapshot, self._action(), prediction, human))
         except queue.Full:
             self._dropped += 1
 
@@ -136,13 +145,13 @@ class Recorder:
             item = self._queue.get()
             if item is None:
                 return
-            snapshot, action, prediction = item
+            snapshot, action, prediction, human = item
             if self._first_stamp is None:
                 self._first_stamp = snapshot.timestamp
             step = snapshot.as_step()
             step["timestamp"] = max(0.0, snapshot.timestamp - self._first_stamp)
             try:
-                writer.add_step(**step, action=action, grasp_box_pred=prediction)
+                writer.add_step(**step, action=action, grasp_box_pred=prediction, human=human)
                 self._frames += 1
             except (RoboGraspError, OSError) as exc:
                 self._fail(writer, f"recording stopped, episode not saved: {describe(exc)}")

@@ -1,0 +1,345 @@
+"""Closed-loop policy runs from the app: the policy as one more source of the control loop.
+
+    camera rig snapshot ─► PolicyObservation ─► Policy (own thread, at policy.fps)
+        └─ action queue: one [x, y, z, gripper] per policy period
+    ControlLoop tick (200 Hz) ─► runner.propose() ─► safety filter ─► IK ─► robot
+
+The runner mirrors robograsp.evaluation.rollout.run_rollout in real time: every policy
+period it observes the newest snapshot; when the queue of planned actions is empty it plans
+a chunk; each action is held for one period. Inference runs on the runner's thread; the
+control loop only reads the current action (a few attributes under a small lock), so a slow
+policy lowers its own rate and never delays the loop, and an action older than one period
+plus the safety filter's `stale_after` holds the arm (the watchdog applies to policy output
+as to the headset).
+
+Take-over: when the headset clutch or the gizmo drives during a run, the runner switches to
+`operator` at once and policy output is ignored; releasing leaves it there (the arm holds)
+until `resume()`. The history keeps advancing meanwhile; resuming plans a fresh chunk.
+With `record`, the run is recorded as an episode with source="policy" and per-step human
+marks (/action_human).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from robograsp.data.schema import NO_BOX
+from robograsp.errors import ConfigError, RoboGraspError
+from robograsp.geometry import FloatArray
+from robograsp.policies import checkpoint
+from robograsp.policies.policy import Policy, PolicyObservation
+from robograsp.sim.observe import Observation
+from robograsp.sim.scene import FRONT_CAMERA
+from teleop_app.timing import FixedRate
+
+if TYPE_CHECKING:
+    from robograsp.detection.detector import GraspDetector
+    from teleop_app.app import TeleopApp
+
+BOX_SOURCES = ("auto", "detector", "prompt", "gt", "none")
+STATES = ("idle", "loading", "policy", "operator", "stopped", "error")
+ACTIVE = ("loading", "policy", "operator")
+SNAPSHOT_MAX_AGE = 1.0  # [s] of rig time: an older snapshot is not observed
+
+
+class PolicyRunError(RoboGraspError):
+    """A policy run cannot start, or an action on it is not possible now."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One run. checkpoint: a run folder or .pt file; box: where the grasp box comes from
+    ("auto": prompt box if drawn, else the live detector, else the twin's ground truth;
+    none for a DP policy); detector: weights of a detector for this run (instead of the
+    app's live detector); record: record the run as a source="policy" episode;
+    max_seconds: stop (and save) after this long; num_threads: torch threads."""
+
+    checkpoint: Path
+    box: str = "auto"
+    detector: Path | None = None
+    record: bool = False
+    max_seconds: float | None = None
+    device: str = "cpu"
+    num_threads: int = 1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.box not in BOX_SOURCES:
+            raise ConfigError(f"box source {self.box!r} unknown; choose from "
+                              f"{', '.join(BOX_SOURCES)}")
+        if self.detector is not None and not Path(self.detector).is_file():
+            raise ConfigError(f"detector weights not found: {self.detector}")
+        if self.max_seconds is not None and self.max_seconds <= 0:
+            raise ConfigError(f"max_seconds must be > 0, got {self.max_seconds}")
+        if self.num_threads < 1:
+            raise ConfigError(f"num_threads must be >= 1, got {self.num_threads}")
+        checkpoint.resolve(self.checkpoint)  # CheckpointError naming the path
+
+
+@dataclass(frozen=True)
+class _Action:
+    pos: FloatArray
+    gripper: float
+    stamp: float  # time.monotonic() when it became current [s]
+
+
+class PolicyRunner:
+    """Start / stop / resume policy runs on the app's robot (one at a time)."""
+
+    def __init__(self, app: TeleopApp) -> None:
+        self.app = app
+        self._lock = threading.Lock()
+        self._state = "idle"
+        self._action: _Action | None = None
+        self._period = 0.1
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self._config: RunConfig | None = None
+        self.policy: Policy | None = None
+        self.horizon: np.ndarray | None = None  # (H, A) the newest predicted horizon
+        self.chunk: np.ndarray | None = None  # (n_action_steps, A) being executed
+        self.box: np.ndarray = np.asarray(NO_BOX, dtype=np.float64)  # the box in use
+        self.box_names: tuple[str, ...] = ()
+        self.box_source = "none"
+        self.error: str | None = None
+        self.saved: Path | None = None
+        self.steps = 0  # policy periods observed
+        self.policy_steps = 0  # periods whose action came from the policy
+        self.takeovers = 0
+        self.infer_ms = 0.0
+
+    # --- state --------------------------------------------------------------------------
+    @property
+    def state(self) -> str:
+        return self._state
+
+    @property
+    def active(self) -> bool:
+        return self._state in ACTIVE
+
+    def human_step(self) -> bool:
+        """Recorder hook: is the operator in control right now (taken over)?"""
+        return self._state == "operator"
+
+    # --- the control loop's side (Autopilot) --------------------------------------------
+    def propose(self, now: float, human: bool) -> tuple[FloatArray, float, float] | None:
+        with self._lock:
+            if self._state not in ("policy", "operator"):
+                return None
+            if human:
+                if self._state == "policy":
+                    self._state = "operator"
+                    self.takeovers += 1
+                return None
+            if self._state != "policy" or self._action is None:
+                return None
+            action = self._action
+        age = max(0.0, now - action.stamp - self._period)
+        return action.pos, action.gripper, age
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def start(self, config: RunConfig) -> None:
+        """Load the policy and run it on its own thread (returns at once)."""
+        with self._lock:
+            if self.active:
+                raise PolicyRunError("a policy run is going on; stop it first")
+            if config.record and self.app.recorder.recording:
+                raise PolicyRunError("an episode is being recorded; stop or discard it "
+                                     "before recording a policy run")
+            self._finish_thread()
+            self._config = config
+            self._state = "loading"
+            self._action = None
+            self.error = None
+            self.saved = None
+            self.horizon = self.chunk = None
+            self.steps = self.policy_steps = self.takeovers = 0
+            self._running.set()
+            self._thread = threading.Thread(target=self._run, args=(config,),
+                                            name="policy-run", daemon=True)
+            self._thread.start()
+
+    def stop(self, outcome: str = "auto") -> Path | None:
+        """End the run; a recorded run is saved with `outcome`. Returns the episode path."""
+        self._outcome = outcome
+        self._running.clear()
+        self._finish_thread()
+        return self.saved
+
+    def resume(self) -> None:
+        """Hand control back to the policy after a take-over (the operator's button)."""
+        with self._lock:
+            if self._state != "operator":
+                raise PolicyRunError(f"nothing to resume: the run is {self._state}")
+            loop = self.app.loop
+            if loop.clutch.engaged:
+                raise PolicyRunError("release the headset clutch before resuming")
+            self._queue_reset = True
+            self._action = None
+            self._state = "policy"
+
+    def _finish_thread(self) -> None:
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=30.0)
+        self._thread = None
+
+    # --- the runner thread --------------------------------------------------------------
+    def _run(self, config: RunConfig) -> None:
+        app = self.app
+        recording = False
+        self._outcome = "auto"
+        try:
+            import torch
+
+            torch.set_num_threads(config.num_threads)
+            policy = Policy.load(config.checkpoint, device=config.device, seed=config.seed)
+            detector = self._load_detector(config.detector)
+            self.policy = policy
+            self.box_source = self._box_source(policy, config, detector)
+            self._period = 1.0 / policy.fps
+            policy.reset(config.seed)
+            if config.record:
+                app.start_recording(source="policy", human=self.human_step)
+                recording = True
+            with self._lock:
+                self._state = "policy"
+            app.loop.autopilot = self
+            self._loop(policy, detector, config)
+            with self._lock:
+                self._state = "stopped"
+        except Exception as exc:  # noqa: BLE001 - shown on the dashboard, never fatal
+            with self._lock:
+                self._state = "error"
+            self.error = f"policy run: {exc}"
+            app.message = self.error
+        finally:
+            app.loop.autopilot = None
+            with self._lock:
+                self._action = None
+            if recording:
+                self._save(app)
+
+    def _save(self, app: TeleopApp) -> None:
+        try:
+            self.saved = app.stop_and_save(self._outcome)
+        except RoboGraspError as exc:
+            self.error = f"saving the policy run: {exc}"
+            app.message = self.error
+
+    def _loop(self, policy: Policy, detector: GraspDetector | None, config: RunConfig) -> None:
+        rate = FixedRate(policy.fps)
+        queue: deque[np.ndarray] = deque()
+        started = time.monotonic()
+        self._queue_reset = False
+        last_stamp: float | None = None
+        while self._running.is_set():
+            if config.max_seconds is not None and time.monotonic() - started > config.max_seconds:
+                break
+            snapshot = self.app.rig.latest()
+            if snapshot is None or (last_stamp is not None and
+                                    snapshot.timestamp - last_stamp > SNAPSHOT_MAX_AGE):
+                rate.sleep()
+                continue
+            last_stamp = snapshot.timestamp
+            obs = self._observation(policy, snapshot, detector)
+            if self._queue_reset or self._state == "operator":
+                queue.clear()
+                self._queue_reset = False
+            if self._state == "operator" or queue:
+                policy.observe(obs)  # the history advances every period, as in training
+            else:
+                t0 = time.perf_counter()
+                policy.observe(obs)
+                horizon = policy.predict_horizon()
+                chunk = horizon[policy.config.n_obs_steps - 1:][:policy.n_action_steps]
+                self.infer_ms = (time.perf_counter() - t0) * 1000.0
+                self.horizon, self.chunk = horizon, chunk
+                queue.extend(chunk)
+            self.steps += 1
+            with self._lock:
+                if self._state == "policy" and queue:
+                    action = queue.popleft()
+                    self._action = _Action(np.asarray(action[:3], dtype=np.float64),
+                                           float(np.clip(action[3], 0.0, 1.0)),
+                                           time.monotonic())
+                    self.policy_steps += 1
+            rate.sleep()
+
+    # --- observation and grasp box ------------------------------------------------------
+    def _load_detector(self, weights: Path | None) -> GraspDetector | None:
+        if weights is None:
+            return None
+        from robograsp.detection.detector import GraspDetector
+
+        return GraspDetector(weights)
+
+    def _box_source(self, policy: Policy, config: RunConfig,
+                    detector: GraspDetector | None) -> str:
+        if not policy.config.use_grasp_box:
+            return "none"
+        if config.box != "auto":
+            if config.box == "detector" and detector is None and self.app.live is None:
+                raise PolicyRunError("box source 'detector' needs detector weights (here or "
+                                     "the app's --detector)")
+            if config.box == "prompt" and self.app.prompt is None:
+                raise PolicyRunError("box source 'prompt': draw a prompt box on the front "
+                                     "feed first")
+            return config.box
+        if self.app.prompt is not None:
+            return "prompt"
+        if detector is not None or self.app.live is not None:
+            return "detector"
+        return "gt" if self.app.robot.kind == "sim" else "none"
+
+    def _observation(self, policy: Policy, snapshot: Observation,
+                     detector: GraspDetector | None) -> PolicyObservation:
+        twin = self.app.robot.twin
+        names: tuple[str, ...] = tuple(twin.task.class_names)
+        source = self.box_source
+        box: np.ndarray | None
+        if source == "detector" and detector is not None:
+            box = detector.detect([snapshot.images[FRONT_CAMERA]], [twin.target])[0]
+            names = detector.names
+        elif source == "detector" and self.app.live is not None:
+            box = self.app.live.best_box()
+        elif source == "prompt":
+            prompt = self.app.prompt
+            box = np.asarray(prompt.grasp_box() if prompt is not None else NO_BOX)
+        elif source == "gt":
+            box = np.asarray(snapshot.grasp_box, dtype=np.float64)
+        else:
+            box = None
+        self.box = np.asarray(NO_BOX if box is None else box, dtype=np.float64)
+        self.box_names = names
+        missing = [c for c in policy.config.cameras if c not in snapshot.images]
+        if missing:
+            raise PolicyRunError(f"policy {policy.path} needs cameras {missing} the rig "
+                                 f"does not have ({', '.join(snapshot.images)})")
+        images = {c: snapshot.images[c] for c in policy.config.cameras}
+        return PolicyObservation(images, np.asarray(snapshot.ee_pose), float(snapshot.gripper),
+                                 box, names)
+
+    # --- status -------------------------------------------------------------------------
+    def status(self) -> dict[str, Any]:
+        cfg = self._config
+        return {
+            "state": self._state,
+            "checkpoint": str(cfg.checkpoint) if cfg is not None else None,
+            "policy": self.policy.kind if self.policy is not None else None,
+            "box_source": self.box_source,
+            "recording": bool(cfg.record) if cfg is not None else False,
+            "steps": self.steps,
+            "policy_steps": self.policy_steps,
+            "takeovers": self.takeovers,
+            "infer_ms": round(self.infer_ms, 1),
+            "error": self.error,
+            "saved": str(self.saved) if self.saved is not None else None,
+        }

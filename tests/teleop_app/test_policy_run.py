@@ -1,0 +1,155 @@
+"""Closed-loop policy runs in the app: a really trained quick policy drives the twin through
+the control loop's safety filter, is recorded as a source="policy" episode, and hands
+control to the operator when the headset clutch engages (back only on Resume)."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from robograsp.collect import CollectConfig, collect
+from robograsp.data import schema
+from robograsp.data.check import check_episode
+from robograsp.data.reader import open_episode
+from robograsp.policies.config import preset
+from robograsp.policies.train import train_policy
+from teleop_app.app import TeleopApp
+from teleop_app.policy_run.runner import PolicyRunError, RunConfig
+from teleop_app.teleop.xr_messages import parse_xr_frame
+from tests.teleop_app.conftest import start_app
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A quick RoboGrasp policy trained for a few steps on three expert episodes."""
+    root = tmp_path_factory.mktemp("policy_run")
+    collect(CollectConfig(task="pick_big", episodes=3, out=root / "episodes", seed=3),
+            progress=False)
+    p = preset("quick", "robograsp")
+    train_policy([root / "episodes"], p.policy,
+                 replace(p.train, steps=12, checkpoint_every=12, num_threads=1),
+                 root / "run", progress=False)
+    return root / "run"
+
+
+@pytest.fixture
+def app(tmp_path: Path) -> Iterator[TeleopApp]:
+    running = start_app(tmp_path)
+    yield running
+    running.stop()
+
+
+def wait_for(condition: Callable[[], bool], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.02)
+
+
+class Headset:
+    """XR frames into the app's XRInput at 60 Hz: the path the XR server feeds."""
+
+    def __init__(self, app: TeleopApp) -> None:
+        self.xr = app.xr
+        self.squeeze = 0.0
+        self.seq = 0
+        self._running = threading.Event()
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while self._running.is_set():
+            self.seq += 1
+            self.xr.push(parse_xr_frame(json.dumps({
+                "v": 1, "type": "xr_frame", "seq": self.seq, "t": self.seq / 60.0,
+                "head": {"p": [0.0, 1.6, 0.0], "q": [0, 0, 0, 1]},
+                "controllers": {"right": {"p": [0.1, 1.2, -0.3], "q": [0, 0, 0, 1],
+                                          "buttons": [0.0, self.squeeze, 0, 0, 0, 0],
+                                          "axes": [0, 0, 0, 0]}}})))
+            time.sleep(1 / 60.0)
+
+    def close(self) -> None:
+        self._running.clear()
+        self._thread.join()
+
+
+def _commanded(app: TeleopApp) -> np.ndarray:
+    return app.loop.status().target.pos.copy()
+
+
+def test_a_policy_run_is_recorded_with_source_policy_inside_the_workspace(
+        app: TeleopApp, quick_run: Path) -> None:
+    start = _commanded(app)
+    app.runner.start(RunConfig(quick_run, record=True))
+    wait_for(lambda: app.runner.policy_steps >= 25, 60.0, "25 policy steps")
+    assert app.status()["source"] == "policy"
+    assert app.status()["policy_run"]["state"] == "policy"
+    horizon = app.runner.horizon
+    assert horizon is not None and horizon.shape[1] == 4
+    path = app.runner.stop()
+    assert app.runner.state == "stopped" and app.loop.autopilot is None
+    assert path is not None and path.exists(), app.runner.error
+    assert check_episode(path) == []
+    lo = np.asarray(app.safety_config.workspace_min)
+    hi = np.asarray(app.safety_config.workspace_max)
+    with open_episode(path) as ep:
+        assert ep.meta.source == "policy"
+        action = ep.array(schema.ACTION)
+        ee = ep.array(schema.EE_POSE)[:, :3]
+        human = ep.array(schema.ACTION_HUMAN)
+    assert len(action) >= 15
+    # Every commanded target passed the safety filter: inside the workspace box.
+    assert np.all(action[:, :3] >= lo - 1e-9) and np.all(action[:, :3] <= hi + 1e-9)
+    # The robot moved, under the policy's command.
+    assert np.linalg.norm(action[-1, :3] - start) > 0.005
+    assert np.max(np.linalg.norm(ee - ee[0], axis=1)) > 0.005
+    assert not human.any()
+
+
+def test_take_over_by_the_clutch_and_resume(app: TeleopApp, quick_run: Path) -> None:
+    app.runner.start(RunConfig(quick_run, record=True))
+    wait_for(lambda: app.runner.policy_steps >= 10, 60.0, "10 policy steps")
+    headset = Headset(app)
+    try:
+        with pytest.raises(PolicyRunError, match="nothing to resume"):
+            app.runner.resume()
+        headset.squeeze = 1.0  # clutch: the operator takes over at once
+        wait_for(lambda: app.runner.state == "operator", 1.0, "the take-over")
+        wait_for(lambda: app.status()["source"] == "xr", 1.0, "the headset driving")
+        steps = app.runner.policy_steps
+        held = _commanded(app)  # the hand is still: the target must not move
+        time.sleep(1.0)
+        assert app.runner.policy_steps == steps
+        assert np.linalg.norm(_commanded(app) - held) < 1e-6
+        with pytest.raises(PolicyRunError, match="release the headset clutch"):
+            app.runner.resume()
+        headset.squeeze = 0.0  # released: control does not go back by itself
+        wait_for(lambda: not app.loop.clutch.engaged, 1.0, "the release")
+        time.sleep(0.8)
+        assert app.runner.state == "operator" and app.runner.policy_steps == steps
+        assert np.linalg.norm(_commanded(app) - held) < 1e-6
+        assert app.status()["source"] == "none"
+        app.runner.resume()
+        wait_for(lambda: app.runner.policy_steps >= steps + 8, 30.0, "policy steps again")
+        assert app.status()["source"] == "policy"
+    finally:
+        headset.close()
+    path = app.runner.stop()
+    assert path is not None, app.runner.error
+    assert app.runner.takeovers == 1
+    with open_episode(path) as ep:
+        human = ep.array(schema.ACTION_HUMAN)
+    # One contiguous human stretch (~1.8 s at 10 fps) between policy steps.
+    marked = np.flatnonzero(human)
+    assert marked.size >= 12, human
+    assert np.all(np.diff(marked) == 1), human
+    assert human[0] == 0 and human[-1] == 0
