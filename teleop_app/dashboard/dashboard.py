@@ -17,6 +17,7 @@ from robograsp.errors import RoboGraspError
 from robograsp.tasks.registry import TASKS
 from robograsp.detection.draw import draw_boxes
 from teleop_app.dashboard.jobs_panel import JobsPanel
+from teleop_app.dashboard.policy_panel import PolicyPanel
 from teleop_app.dashboard.prompt_view import PromptView
 from teleop_app.dashboard.replay import EpisodePlayer
 from teleop_app.dashboard.scene_view import TwinSceneView, add_workspace_box
@@ -104,6 +105,7 @@ class Dashboard:
             self.replay_btn.on_click(lambda _: self._toggle_replay())
         self.player: EpisodePlayer | None = None
         self.jobs_panel = JobsPanel(self.server, app.jobs, app.cfg.out, twin.task.name)
+        self.policy_panel = PolicyPanel(self.server, app)
 
     def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
         # While dragging, the gizmo is the operator's; otherwise it follows the target.
@@ -203,6 +205,7 @@ class Dashboard:
                                        highlight=int(snapshot.grasp_box[0]))
                 image = self.prompt_view.show(
                     image, live.boxes if live is not None else snapshot.object_boxes)
+                image = self.policy_panel.overlay(image)
             handle.image = image
 
     def _update_status(self) -> None:
@@ -239,6 +242,7 @@ class Dashboard:
         if self.player is not None:
             self.player.stop()
         self.jobs_panel.stop()
+        self.policy_panel.stop()
         self._running.clear()
         self._thread.join(timeout=2.0)
         self.server.stop()

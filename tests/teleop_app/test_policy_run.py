@@ -153,3 +153,36 @@ def test_take_over_by_the_clutch_and_resume(app: TeleopApp, quick_run: Path) -> 
     assert marked.size >= 12, human
     assert np.all(np.diff(marked) == 1), human
     assert human[0] == 0 and human[-1] == 0
+
+
+def test_run_policy_from_the_dashboard_panel(tmp_path: Path, quick_run: Path) -> None:
+    from teleop_app.config import AppConfig
+    from tests.teleop_app.conftest import free_port
+
+    app = TeleopApp(AppConfig(sim=True, task="pick_big", xr_http=True, port=free_port(),
+                              xr_port=free_port(), out=tmp_path / "rec",
+                              cert_dir=tmp_path / "certs", jobs_dir=quick_run.parent))
+    app.start(dashboard=True)
+    try:
+        panel = app.dashboard.policy_panel
+        # The run folder under the jobs folder is offered; the form picks it by default.
+        assert panel.checkpoint.value == str(quick_run)
+        assert panel.record.value
+        panel.run()
+        wait_for(lambda: app.runner.policy_steps >= 15, 60.0, "15 policy steps")
+        wait_for(lambda: panel.showing_chunk, 5.0, "the action chunk in the 3D scene")
+        assert panel.run_btn.disabled and not panel.stop_btn.disabled
+        front = app.rig.latest().images["front"]
+        assert app.runner.box_source == "gt"  # no prompt, no detector: the twin's box
+        assert not np.array_equal(panel.overlay(front), front)  # the box in use is drawn
+        panel.run()  # a second run while one goes on is refused, with a message
+        assert "stop it first" in app.message
+        panel.stop_run()
+        path = app.runner.saved
+        assert path is not None and path.exists(), app.runner.error
+        with open_episode(path) as ep:
+            assert ep.meta.source == "policy"
+        wait_for(lambda: not panel.showing_chunk, 5.0, "the chunk to be cleared")
+        assert app.status()["policy_run"]["state"] == "stopped"
+    finally:
+        app.stop()
