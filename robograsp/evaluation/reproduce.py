@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -109,6 +110,7 @@ class Pipeline:
             return rec
         t0 = time.perf_counter()
         root = self.out / "detector" / task
+        shutil.rmtree(root / "yolo", ignore_errors=True)  # frames of an interrupted attempt
         export = export_yolo_dataset(ExportConfig(dirs=(self.episodes_dir(task),),
                                                   out=root / "yolo",
                                                   frames=self.preset.detector_frames))
