@@ -30,7 +30,7 @@ REFRESH_HZ = 5.0
 TYPED = "(path below)"
 HORIZON_COLOUR = (255, 120, 0)  # the predicted horizon (spline)
 CHUNK_COLOUR = (0, 200, 255)  # the executed chunk (points)
-BOX_COLOUR = (255, 0, 255)  # the grasp box the policy sees (front feed, RGB)
+BOX_COLOUR = (60, 255, 60)  # the grasp box the policy sees (front feed, RGB; green)
 
 
 def draw_policy_box(image: np.ndarray, box: np.ndarray, label: str) -> np.ndarray:
