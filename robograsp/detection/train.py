@@ -1,8 +1,9 @@
 """`robograsp detector train`: YOLO11 on an exported dataset, offline, then held-out mAP.
 
-Random init from the model YAML unless `weights` points at a local checkpoint. The
-defaults reach held-out mAP50 0.995 on PickBig and PickGoods in ~12.5 min on 2 CPU cores,
-but 0.83 on PickCup (docs/benchmarks.md, "Grasp detector training").
+Random init from the model YAML unless `weights` points at a local checkpoint. On 400
+training frames per task the defaults reach held-out mAP50 0.995 (PickBig), 0.987 (PickCup)
+and 0.995 (PickGoods, by epoch 8) in about 16 to 26 min on 2 CPU cores (docs/benchmarks.md,
+"Grasp detector training").
 """
 
 from __future__ import annotations
