@@ -46,7 +46,9 @@ def test_commands_malformed_payloads_and_watchdog(bus) -> None:  # type: ignore[
     spec = load_robot_spec("rg6")
     driver = SimArmDriver(spec, SimArmConfig("pick_big"))
     node = ArmNode(node_session, keys, driver, ArmNodeConfig("rg6", command_timeout=0.2))
-    state = Inbox(app, keys.arm_state("rg6"), lambda raw: ArmState.decode(raw, 6))
+    seen: list[ArmState] = []  # every state, so checks do not race the node's next one
+    state = Inbox(app, keys.arm_state("rg6"), lambda raw: ArmState.decode(raw, 6),
+                  seen.append)
     node.start()
     try:
         _wait(lambda: state.latest() is not None)
@@ -64,8 +66,9 @@ def test_commands_malformed_payloads_and_watchdog(bus) -> None:  # type: ignore[
                 pub.put(garbage[i])
             time.sleep(0.01)
         _wait(lambda: abs(state.latest().message.q[0] - target[0]) < 0.01)
-        s = state.latest().message
-        assert WATCHDOG_FAULT not in s.faults and s.command_seq == 59
+        _wait(lambda: any(s.command_seq == 59 for s in list(seen)))
+        # While commands flowed the node was not holding (the last one reported applied).
+        assert any(s.command_seq == 59 and WATCHDOG_FAULT not in s.faults for s in list(seen))
         assert node.rejected == len(garbage) and node.applied == 60
         # Commands stop: within the timeout the node holds where the arm is.
         _wait(lambda: WATCHDOG_FAULT in state.latest().message.faults, timeout=1.0)
