@@ -7,6 +7,9 @@ pick_big episodes; samples/s comes from the metrics file with the first logging 
 observation after a few warm-up calls; it includes the DDIM loop (the preset's inference
 steps) and un-normalisation. The numbers are for this machine's CPU only; when a GPU is lent
 (the device tool), the same module runs with --device cuda.
+
+On a shared machine wall times stretch with the load; with one torch thread the CPU time of
+the process does not, so the table also gives samples per CPU-second and act()'s CPU time.
 """
 
 from __future__ import annotations
@@ -52,9 +55,9 @@ def _case(episodes: Path, scratch: Path, preset_name: str, policy: str, threads:
                    num_threads=threads, warmup_steps=1,
                    batch_size=batch or chosen.train.batch_size)
     out = scratch / f"{preset_name}_{policy}_{threads}"
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = train_policy([episodes], chosen.policy, tcfg, out, device=device, progress=False)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     rows = read_metrics(out)[1:] or read_metrics(out)
     sps = float(np.mean([r["samples_per_s"] for r in rows]))
     policy_obj = Policy.load(result.checkpoint, device=device)
@@ -63,18 +66,25 @@ def _case(episodes: Path, scratch: Path, preset_name: str, policy: str, threads:
     for _ in range(WARMUP_ACTS):
         policy_obj.reset()
         policy_obj.act(obs)
-    times = []
+    times, cpu_times = [], []
     for _ in range(acts):
         policy_obj.reset()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         policy_obj.act(obs)
         if device.startswith("cuda"):
             torch.cuda.synchronize()
         times.append(time.perf_counter() - t0)
+        cpu_times.append(time.process_time() - c0)
     return {"preset": preset_name, "policy": policy, "threads": threads, "device": device,
             "batch_size": tcfg.batch_size, "steps": steps, "train_wall_s": wall,
             "samples_per_s": sps, "parameters": count_parameters(policy_obj.model),
+            # Samples per CPU-second of the whole call (loading the episodes included): with
+            # one thread, the rate an idle core would give, whatever else the machine runs.
+            "samples_per_cpu_s": steps * tcfg.batch_size / cpu,
             "act_ms": stats_ms(times),
+            # CPU time of the calling process: with one thread, what the wall time would be
+            # on an idle core (a loaded machine stretches the wall time, not this).
+            "act_cpu_ms": stats_ms(cpu_times),
             "inference_steps": chosen.policy.num_inference_steps,
             "image_size": list(chosen.policy.crop_size), "backbone": chosen.policy.backbone}
 
@@ -105,9 +115,10 @@ def bench_policy(robot: RobotSpec, sizes: Sizes, tmp_root: Path | None,
         shutil.rmtree(scratch, ignore_errors=True)
     rows = [(c["preset"], c["policy"], c["threads"], c["backbone"],
              "x".join(map(str, c["image_size"])), f"{c['parameters'] / 1e6:.2f} M",
-             c["batch_size"], c["samples_per_s"], c["act_ms"]["p50"], c["act_ms"]["p99"])
-            for c in cases]
+             c["batch_size"], c["samples_per_s"], c["samples_per_cpu_s"], c["act_ms"]["p50"],
+             c["act_ms"]["p99"], c["act_cpu_ms"]["p50"]) for c in cases]
     md = ("### Policies (training samples/s, act() latency; " + device + ")\n\n"
           + table(["preset", "policy", "threads", "backbone", "crop", "params", "batch",
-                   "train samples/s", "act p50 ms", "act p99 ms"], rows))
+                   "train samples/s", "per CPU-s", "act p50 ms", "act p99 ms",
+                   "act CPU p50 ms"], rows))
     return {"cases": cases, "device": device}, md

@@ -46,6 +46,7 @@ class EvalConfig:
     max_seconds: float = 15.0
     robot: str = "rg6"
     device: str = "cpu"
+    inference_steps: int | None = None  # DDIM steps at act() (default: the checkpoint's)
     scene: SceneConfig = field(default_factory=SceneConfig)
 
     def __post_init__(self) -> None:
@@ -127,7 +128,8 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
              policy: Policy | None = None, detector: GraspDetector | None = None
              ) -> EvalResult:
     t0 = time.perf_counter()
-    policy = policy or Policy.load(cfg.checkpoint, device=cfg.device)
+    policy = policy or Policy.load(cfg.checkpoint, device=cfg.device,
+                                   num_inference_steps=cfg.inference_steps)
     if tuple(policy.action_layout) != ACTION_LAYOUT:
         raise ConfigError(f"{cfg.checkpoint}: action layout {policy.action_layout}; the twin "
                           f"evaluates {list(ACTION_LAYOUT)}")

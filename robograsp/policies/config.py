@@ -139,7 +139,9 @@ def preset(name: str, policy: str) -> Preset:
         t = TrainConfig(steps=60, batch_size=16, lr=2e-3, warmup_steps=10,
                         checkpoint_every=30, log_every=5)
     elif name == "cpu":
-        p = PolicyConfig(policy=policy)
+        # 8 DDIM steps: act() under 50 ms of one core; 8 and 10 steps scored the same on
+        # PickBig (docs/benchmarks.md).
+        p = PolicyConfig(policy=policy, num_inference_steps=8)
         t = TrainConfig()
     elif name == "paper":
         # The paper's sizes: ResNet34 FPN encoders, 2 obs / 16 actions, n_emb 256, 8 layers.

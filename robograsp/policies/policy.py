@@ -14,7 +14,7 @@ base frame and the gripper command in [0, 1].
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -44,9 +44,12 @@ class PolicyObservation:
 
 class Policy:
     def __init__(self, state: dict, device: str | torch.device = "cpu",
-                 seed: int = 0) -> None:
+                 seed: int = 0, num_inference_steps: int | None = None) -> None:
         where = state.get("path", "checkpoint")
         self.config: PolicyConfig = config_from_dict(PolicyConfig, state["policy_config"], where)
+        if num_inference_steps is not None:
+            # DDIM can sample with fewer steps than it trained with: latency for quality.
+            self.config = replace(self.config, num_inference_steps=num_inference_steps)
         self.class_names: list[str] = list(state["class_names"])
         self.action_layout: list[str] = list(state["action_layout"])
         self.step: int = int(state["step"])
@@ -68,8 +71,10 @@ class Policy:
 
     @classmethod
     def load(cls, path: str | Path, device: str | torch.device = "cpu",
-             expect_policy: str | None = None, seed: int = 0) -> Policy:
-        return cls(checkpoint.load(path, expect_policy, map_location=device), device, seed)
+             expect_policy: str | None = None, seed: int = 0,
+             num_inference_steps: int | None = None) -> Policy:
+        return cls(checkpoint.load(path, expect_policy, map_location=device), device, seed,
+                   num_inference_steps)
 
     @property
     def kind(self) -> str:

@@ -130,6 +130,8 @@ def test_policy_act_is_repeatable_after_reset(pick_big_episodes: Path, tmp_path:
     assert np.array_equal(act(replace(obs, grasp_box=box, class_names=())), no_box)
     known = replace(obs, grasp_box=box, class_names=(policy.class_names[0],))
     assert not np.array_equal(act(known), no_box)
+    fewer = Policy.load(run.run_dir, num_inference_steps=2)
+    assert fewer.config.num_inference_steps == 2 and fewer.act(obs).shape == first.shape
 
 
 def test_bad_inputs_give_clear_errors(pick_big_episodes: Path, tmp_path: Path) -> None:
