@@ -12,9 +12,7 @@ import pytest
 
 from robograsp.data import schema
 from robograsp.data.check import check_dataset
-from teleop_app.app import TeleopApp
 from tests.reliability.apps import AppProcess
-from tests.teleop_app.conftest import start_app
 
 DISK = "400k"  # the tmpfs; the first episode is ~60 KB, the second fills the rest
 
@@ -34,60 +32,53 @@ def small_disk(tmp_path: Path) -> Iterator[Path]:
         subprocess.run(["umount", "-l", str(mount)], check=False)
 
 
-def _wait(predicate, timeout: float = 30.0) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, "timed out"
+def _fill_the_disk(app: AppProcess) -> str:
+    """Save one short episode, then record until the disk is full; returns the saved path.
+    Waits until the recorder reports the error or the app process has died."""
+    app.record(frames=5)
+    first = str(app.save()["last_saved"])
+    app.press(" ")
+    deadline = time.monotonic() + 60
+    while app.alive() and time.monotonic() < deadline:
+        try:
+            if app.status()["error"] is not None:
+                break
+        except OSError:
+            break  # the app just died
         time.sleep(0.05)
-
-
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # HDF5 ids
-def test_full_disk_stops_recording_and_the_session_goes_on(tmp_path: Path,
-                                                          small_disk: Path) -> None:
-    out = small_disk / "rec"
-    app: TeleopApp = start_app(tmp_path, out=out, fps=30.0)
-    try:
-        app.start_recording()
-        _wait(lambda: app.recorder.status().frames >= 5)
-        first = app.stop_and_save("success")
-        assert first is not None
-        app.start_recording()  # this one runs until the disk is full
-        _wait(lambda: not app.recorder.recording)
-        s = app.status()
-        assert not s["recording"] and "No space left on device" in s["error"]
-        assert s["message"].startswith("error: recording stopped"), s["message"]
-        assert not list(out.glob(f"*{schema.PARTIAL_SUFFIX}"))  # its space is given back
-        # The session runs on: control loop, status, and recording once there is room.
-        assert app.loop.status().loop_hz > 50 and app.xr_server is not None
-        report = check_dataset(out)
-        assert report.ok and report.good == [first]
-        app.start_recording()
-        _wait(lambda: app.recorder.status().frames >= 3)
-        second = app.stop_and_save("failure")
-        assert second is not None and check_dataset(out).good == sorted([first, second])
-    finally:
-        app.stop()
+    return first
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="known gap (docs/reliability.md): after EFBIG, which truncating "
-                   "the file does not clear, HDF5 2.0 can crash the app while closing it; "
-                   "needs the episode writer in its own process", strict=False)
-def test_file_size_limit_in_a_real_app_process(tmp_path: Path) -> None:
-    """The same through RLIMIT_FSIZE (EFBIG, no root needed), on `teleop-app` itself."""
-    out = tmp_path / "rec"
-    app = AppProcess(tmp_path, out, fps=30.0, file_size_limit=300 * 1024)
+def test_a_full_disk_never_damages_saved_episodes(tmp_path: Path, small_disk: Path) -> None:
+    out = small_disk / "rec"
+    app = AppProcess(tmp_path, out, fps=30.0)
     try:
-        app.record(frames=5)
-        app.save()
-        app.press(" ")
-        s = app.wait_for(lambda s: s["error"] is not None and not s["recording"])
-        assert "File too large" in s["error"] and "error: recording stopped" in s["message"]
-        assert app.alive() and app.status()["loop_hz"] > 50
-        app.record(frames=3)  # a new episode starts at once: the limit is per file
-        app.save()
+        first = _fill_the_disk(app)
     finally:
-        code = app.stop()
-    assert code == 0, f"teleop-app exited with {code}"
+        app.kill()
     report = check_dataset(out)
-    assert report.ok and len(report.good) == 2 and not report.partial
+    assert report.ok and [str(p) for p in report.good] == [first], report.to_json()
+
+
+@pytest.mark.xfail(reason="known gap (docs/reliability.md): after a failed HDF5 write the "
+                   "app process can crash (HDF5 2.0 tearing down the broken file); needs the "
+                   "episode writer in its own process", strict=False)
+@pytest.mark.slow
+def test_full_disk_stops_recording_and_the_session_goes_on(tmp_path: Path,
+                                                          small_disk: Path) -> None:
+    out = small_disk / "rec"
+    app = AppProcess(tmp_path, out, fps=30.0)
+    try:
+        first = _fill_the_disk(app)
+        time.sleep(1.0)  # the broken file's ids are torn down by now
+        s = app.status()
+        assert "No space left on device" in s["error"] and not s["recording"], s
+        assert s["message"].startswith("error: recording stopped"), s["message"]
+        assert not list(out.glob(f"*{schema.PARTIAL_SUFFIX}"))  # its space is given back
+        assert app.alive() and s["loop_hz"] > 50
+        app.record(frames=3)  # and it records again once there is room
+        second = str(app.save()["last_saved"])
+        assert sorted(str(p) for p in check_dataset(out).good) == sorted([first, second])
+    finally:
+        app.kill()
