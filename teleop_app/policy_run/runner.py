@@ -102,6 +102,8 @@ class PolicyRunner:
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
         self._config: RunConfig | None = None
+        self._outcome = "auto"  # what a recorded run is saved as (Stop's argument)
+        self._queue_reset = False  # Resume: drop the plan made before the take-over
         self.policy: Policy | None = None
         self.horizon: np.ndarray | None = None  # (H, A) the newest predicted horizon
         self.chunk: np.ndarray | None = None  # (n_action_steps, A) being executed
@@ -161,6 +163,7 @@ class PolicyRunner:
             self.saved = None
             self.horizon = self.chunk = None
             self.steps = self.policy_steps = self.takeovers = 0
+            self._outcome = "auto"
             self._running.set()
             self._thread = threading.Thread(target=self._run, args=(config,),
                                             name="policy-run", daemon=True)
@@ -195,7 +198,6 @@ class PolicyRunner:
     def _run(self, config: RunConfig) -> None:
         app = self.app
         recording = False
-        self._outcome = "auto"
         try:
             import torch
 
