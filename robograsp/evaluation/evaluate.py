@@ -137,6 +137,13 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
     if detector is None and cfg.detector is not None and policy.config.use_grasp_box \
             and not task.prompted:
         detector = GraspDetector(cfg.detector, device=cfg.device)
+    if detector is not None:
+        unknown = [t for t in ([cfg.target] if cfg.target else task.target_names)
+                   if t not in detector.names]
+        if unknown:
+            raise ConfigError(f"--detector {cfg.detector}: its classes {list(detector.names)} "
+                              f"lack target(s) {unknown} of {task.name} (a detector trained "
+                              "on another task?)")
     robot = load_robot_spec(cfg.robot)
     ik = IKController(robot)
     show = sys.stderr.isatty() if progress is None else progress

@@ -174,3 +174,13 @@ def test_models_meet_the_same_placements_and_a_crash_does_not_end_the_run(
     assert [("error" in r) for r in result.rollouts] == [False, True, False]
     assert "camera cable pulled" in result.rollouts[1]["error"]
     assert result.total().errors == 1 and result.total().episodes == 3
+
+
+def test_a_detector_of_another_task_is_refused_before_any_rollout(
+        quick_runs: dict[str, Path], tiny_detector: Path) -> None:
+    from robograsp.errors import ConfigError
+
+    cfg = EvalConfig(checkpoint=quick_runs["robograsp"], task="pick_cup", episodes=1,
+                     detector=tiny_detector)  # trained on PickGoods' classes
+    with pytest.raises(ConfigError, match="lack target"):
+        evaluate(cfg, progress=False)
