@@ -48,7 +48,8 @@ class Pipeline:
                                                                  flush=True))
 
     def __post_init__(self) -> None:
-        self.out = Path(self.out)
+        # Absolute, so stage records (weights, run folders) stay valid from any directory.
+        self.out = Path(self.out).resolve()
         (self.out / "stages").mkdir(parents=True, exist_ok=True)
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
 
