@@ -85,14 +85,16 @@ class CollectResult:
         }
 
 
-def _schedule(task: TaskSpec, cfg: CollectConfig, i: int) -> tuple[str, int | None]:
-    """Episode i's target and placement: targets round-robin, then placements in turn."""
-    names = [cfg.target] if cfg.target else list(task.target_names)
-    target = names[i % len(names)]
-    if cfg.placement is not None:
-        return target, cfg.placement
-    n_layouts = len(task.target(target).layouts)
-    return target, (i // len(names)) % n_layouts
+def episode_schedule(task: TaskSpec, target: str | None, i: int,
+                     placement: int | None = None) -> tuple[str, int]:
+    """Episode i's target and placement index: targets round-robin (or the one `target`),
+    then the target's placements in turn (or the one `placement`). Collection and
+    evaluation share it, so both walk the placements the same way."""
+    names = [target] if target else list(task.target_names)
+    name = names[i % len(names)]
+    if placement is not None:
+        return name, placement
+    return name, (i // len(names)) % len(task.target(name).layouts)
 
 
 def collect(cfg: CollectConfig, progress: bool | None = None) -> CollectResult:
@@ -106,7 +108,7 @@ def collect(cfg: CollectConfig, progress: bool | None = None) -> CollectResult:
     bar = tqdm(range(cfg.episodes), desc=f"collect {task.name}", unit="ep", disable=not show)
     try:
         for i in bar:
-            target, placement_index = _schedule(task, cfg, i)
+            target, placement_index = episode_schedule(task, cfg.target, i, cfg.placement)
             rng = np.random.default_rng([cfg.seed, i])
             placement = task.placement(target, placement_index, rng)
             if target not in twins:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from robograsp.collect import ACTION_LAYOUT
+from robograsp.collect import ACTION_LAYOUT, episode_schedule
 from robograsp.control.ik import IKController
 from robograsp.detection.detector import GraspDetector
 from robograsp.errors import ConfigError
@@ -117,11 +117,8 @@ class EvalResult:
 def schedule(task_name: str, target: str | None, seed: int, i: int):
     """Rollout i's target and placement (targets round-robin, then layouts in turn)."""
     task = get_task(task_name)
-    names = [target] if target else list(task.target_names)
-    name = names[i % len(names)]
-    n_layouts = len(task.target(name).layouts)
-    rng = np.random.default_rng([seed, i])
-    return name, task.placement(name, (i // len(names)) % n_layouts, rng)
+    name, index = episode_schedule(task, target, i)
+    return name, task.placement(name, index, np.random.default_rng([seed, i]))
 
 
 def evaluate(cfg: EvalConfig, progress: bool | None = None,
