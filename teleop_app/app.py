@@ -151,8 +151,7 @@ class TeleopApp:
 
     def stop(self) -> None:
         self.runner.stop()
-        if self.recorder.recording:
-            self.recorder.discard()
+        self.recorder.close()  # an unsaved episode is discarded, the writer process ends
         if self.proxy is not None:
             self.proxy.stop()
         if self.dashboard is not None:

@@ -1,13 +1,15 @@
 """Episode recording off the control path.
 
 Snapshots arrive on the camera rig's thread and go into a bounded queue; a writer thread
-JPEG-encodes and appends them through robograsp's EpisodeWriter. Neither the control loop
-nor the rig ever waits on disk: if the writer falls behind, snapshots are dropped and
-counted, and the count is shown on the dashboard and stored with the episode.
+hands them to robograsp's EpisodeWriter, which by default runs in its own process
+(robograsp/data/writer_process.py) and JPEG-encodes and appends them there. Neither the
+control loop nor the rig ever waits on disk: if the writer falls behind, snapshots are
+dropped and counted, and the count is shown on the dashboard and stored with the episode.
 
-A write that fails (a full disk, a file-size limit, an I/O error) stops the episode at once:
-its partial file is deleted (freeing the space), `error` says why, `on_error` is called,
-and the app goes on running; episodes saved before are never touched.
+A write that fails (a full disk, a file-size limit, an I/O error, a writer process that
+crashed) stops the episode at once: its partial file is deleted (freeing the space), `error`
+says why, `on_error` is called, and the app goes on running; episodes saved before are never
+touched.
 """
 
 from __future__ import annotations
@@ -25,6 +27,11 @@ import numpy as np
 
 from robograsp.data.meta import CameraInfo, EpisodeMeta
 from robograsp.data.writer import EpisodeWriter
+from robograsp.data.writer_process import (
+    RemoteEpisodeWriter,
+    WriterProcess,
+    WriterProcessError,
+)
 from robograsp.errors import RoboGraspError
 from robograsp.sim.observe import Observation
 
@@ -37,7 +44,10 @@ HumanMark = Callable[[], bool]  # policy runs: has the operator taken over right
 _CLEANUP_ERRORS = (OSError, RuntimeError, RoboGraspError)
 
 
-def _drop(writer: EpisodeWriter) -> None:
+Writer = EpisodeWriter | RemoteEpisodeWriter
+
+
+def _drop(writer: Writer) -> None:
     """Discard an episode whose writes failed, without letting HDF5 hit the full disk again.
 
     Closing an HDF5 file flushes its metadata; on a disk that is still full that flush fails
@@ -53,6 +63,8 @@ def _drop(writer: EpisodeWriter) -> None:
 
 def describe(exc: BaseException) -> str:
     """A short reason: 'No space left on device (errno 28)' rather than HDF5's trace."""
+    if isinstance(exc, WriterProcessError):
+        return str(exc.strerror)
     if isinstance(exc, OSError) and exc.errno:
         return f"{os.strerror(exc.errno)} (errno {exc.errno})"
     return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
@@ -74,11 +86,15 @@ class Recorder:
 
     def __init__(self, out_dir: Path, action: ActionProvider,
                  prediction: PredictionProvider | None = None,
-                 on_error: ErrorHandler | None = None) -> None:
+                 on_error: ErrorHandler | None = None, isolated: bool = True) -> None:
         """action: the commanded action now; prediction: the live detector's best box now
         (recorded as /observations/grasp_box_pred when given); on_error: called (on the
-        writer thread) with the message when a write fails and the episode is stopped."""
+        writer thread) with the message when a write fails and the episode is stopped;
+        isolated: write in a child process (see module doc) rather than in this one."""
         self.out_dir = out_dir
+        self._process = WriterProcess() if isolated else None
+        if self._process is not None:
+            self._process.start()
         self._action = action
         self._prediction = prediction
         self._on_error = on_error
@@ -87,7 +103,7 @@ class Recorder:
             tuple[Observation, np.ndarray, np.ndarray | None, bool | None] | None] = (
             queue.Queue(QUEUE_STEPS))
         self._human: HumanMark | None = None
-        self._writer: EpisodeWriter | None = None
+        self._writer: Writer | None = None
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
         self._frames = 0
@@ -112,9 +128,10 @@ class Recorder:
             self._finish()  # a failed episode's writer thread has ended; collect it
             self.error = None
             try:
-                writer = EpisodeWriter(self.out_dir, meta, cameras,
-                                       predictions=self._prediction is not None,
-                                       human_marks=human is not None)
+                opener = self._process.open if self._process is not None else EpisodeWriter
+                writer = opener(self.out_dir, meta, cameras,
+                                predictions=self._prediction is not None,
+                                human_marks=human is not None)
             except OSError as exc:  # e.g. the disk is full before the first frame
                 self.error = f"cannot start recording in {self.out_dir}: {describe(exc)}"
                 raise RoboGraspError(self.error) from exc
@@ -140,7 +157,7 @@ class Recorder:
         except queue.Full:
             self._dropped += 1
 
-    def _drain(self, writer: EpisodeWriter) -> None:
+    def _drain(self, writer: Writer) -> None:
         while True:
             item = self._queue.get()
             if item is None:
@@ -157,7 +174,7 @@ class Recorder:
                 self._fail(writer, f"recording stopped, episode not saved: {describe(exc)}")
                 return
 
-    def _fail(self, writer: EpisodeWriter, message: str) -> None:
+    def _fail(self, writer: Writer, message: str) -> None:
         """Writer thread: stop this episode and free its disk space; the app goes on."""
         self.error = message
         self._failed.set()
@@ -165,7 +182,7 @@ class Recorder:
         if self._on_error is not None:
             self._on_error(message)
 
-    def _finish(self) -> EpisodeWriter | None:
+    def _finish(self) -> Writer | None:
         writer, self._writer = self._writer, None
         if writer is not None and self._thread is not None:
             self._queue.put(None)
@@ -210,6 +227,12 @@ class Recorder:
             if writer is not None:
                 with contextlib.suppress(*_CLEANUP_ERRORS):
                     writer.discard()
+
+    def close(self) -> None:
+        """Discard an episode still open and end the writer process (app shutdown)."""
+        self.discard()
+        if self._process is not None:
+            self._process.close()
 
     def status(self) -> RecorderStatus:
         return RecorderStatus(

@@ -61,9 +61,6 @@ def test_a_full_disk_never_damages_saved_episodes(tmp_path: Path, small_disk: Pa
     assert report.ok and [str(p) for p in report.good] == [first], report.to_json()
 
 
-@pytest.mark.xfail(reason="known gap (docs/reliability.md): after a failed HDF5 write the "
-                   "app process can crash (HDF5 2.0 tearing down the broken file); needs the "
-                   "episode writer in its own process", strict=False)
 @pytest.mark.slow
 def test_full_disk_stops_recording_and_the_session_goes_on(tmp_path: Path,
                                                           small_disk: Path) -> None:

@@ -1,0 +1,226 @@
+"""EpisodeWriter in a child process, so that a failing disk cannot take the app down.
+
+After a failed write (a full disk, a file-size limit, an I/O error) HDF5 2.0 / h5py 3.16 is
+not safe to use in the same process: tearing down the broken file can segfault. The app moves
+a physical arm, so its process must outlive any disk. `WriterProcess` runs the ordinary
+`EpisodeWriter` in a spawned child and `RemoteEpisodeWriter` mirrors its interface; a child
+that crashes only costs the episode it was writing (its partial file is deleted), and the
+next episode starts a fresh child.
+
+The child ignores SIGINT (a Ctrl-C in the app's terminal reaches the whole process group; the
+app decides what happens to the episode) and exits when the app's end of the pipe closes,
+leaving an unfinished `.partial` for the start-up recovery (teleop_app/recording/recovery.py)
+to quarantine.
+"""
+
+from __future__ import annotations
+
+import errno
+import multiprocessing as mp
+import signal
+import threading
+from collections.abc import Mapping
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+from robograsp.data.meta import AttrValue, CameraInfo, EpisodeMeta
+from robograsp.errors import EpisodeError, RoboGraspError
+
+REPLY_TIMEOUT_S = 30.0  # a child that takes longer for one step is treated as hung
+_READY_TIMEOUT_S = 60.0  # spawning imports h5py and OpenCV
+
+
+class WriterProcessError(OSError):
+    """The writer child died or hung; the episode it was writing is lost, nothing else."""
+
+
+# --- the child --------------------------------------------------------------------------
+def _pack(exc: BaseException) -> tuple[str, str, int | None, str]:
+    if isinstance(exc, OSError):
+        return ("err", "os", exc.errno, exc.strerror or str(exc))
+    if isinstance(exc, EpisodeError):
+        return ("err", "episode", None, str(exc))
+    if isinstance(exc, RoboGraspError):
+        return ("err", type(exc).__name__, None, str(exc))
+    return ("err", "other", None, f"{type(exc).__name__}: {exc}")
+
+
+def _serve(conn: Connection) -> None:
+    """Child main loop: one request, one reply, until the app closes the pipe."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from robograsp.data.writer import EpisodeWriter  # imported here: the child's cost only
+
+    writer: EpisodeWriter | None = None
+    conn.send(("ok", "ready"))
+    while True:
+        try:
+            op, args = conn.recv()
+        except (EOFError, OSError):
+            return  # the app is gone; an unfinished partial is left for recovery
+        try:
+            result: Any = None
+            if op == "open":
+                writer = EpisodeWriter(*args)
+                result = str(writer.path)
+            elif writer is None:
+                raise RoboGraspError(f"episode writer: {op} without an open episode")
+            elif op == "step":
+                writer.add_step(**args)
+            elif op == "save":
+                result = str(writer.save(*args))
+                writer = None
+            elif op == "discard":
+                w, writer = writer, None
+                w.discard()
+            else:
+                raise RoboGraspError(f"episode writer: unknown request {op!r}")
+            conn.send(("ok", result))
+        except BaseException as exc:  # noqa: BLE001 - every failure goes back to the app
+            conn.send(_pack(exc))
+
+
+# --- the app side -----------------------------------------------------------------------
+def _unpack(reply: tuple[Any, ...]) -> Any:
+    if reply[0] == "ok":
+        return reply[1]
+    _, kind, code, message = reply
+    if kind == "os":
+        return OSError(code, message) if code else OSError(message)
+    return RoboGraspError(message)
+
+
+class WriterProcess:
+    """One long-lived writer child per recorder (spawned, never forked: the app is full of
+    threads); `open()` starts an episode in it, respawning the child if the last one died."""
+
+    def __init__(self) -> None:
+        self._ctx = mp.get_context("spawn")
+        self._proc: Any = None
+        self._conn: Connection | None = None
+        self._lock = threading.Lock()
+        self._ready = False
+
+    def start(self) -> None:
+        """Spawn the child now (it takes a moment), so the first episode starts at once."""
+        with self._lock:
+            self._ensure_started()
+
+    def _ensure_started(self) -> None:
+        if self._proc is not None and self._proc.is_alive():
+            return
+        self._reap()
+        ours, theirs = self._ctx.Pipe()
+        proc = self._ctx.Process(target=_serve, args=(theirs,), name="episode-writer",
+                                 daemon=True)
+        proc.start()
+        theirs.close()  # only the child holds its end: its exit is our EOF
+        self._proc, self._conn, self._ready = proc, ours, False
+
+    def _reap(self) -> None:
+        if self._conn is not None:
+            self._conn.close()
+        if self._proc is not None:
+            if self._proc.is_alive():
+                self._proc.kill()
+            self._proc.join(timeout=5.0)
+        self._proc = self._conn = None
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid if self._proc is not None else None
+
+    def call(self, op: str, args: Any, pid: int | None = None) -> Any:
+        """Send one request and wait for its reply; raises what the child raised, or
+        WriterProcessError when the child died or stopped answering (it is then killed).
+
+        pid: the child the request belongs to (an episode lives in one child); None starts
+        a child if there is none (for "open")."""
+        with self._lock:
+            if pid is None:
+                self._ensure_started()
+            elif pid != self.pid or not self._proc.is_alive():
+                code = self._proc.exitcode if pid == self.pid else None
+                how = f" (exit code {code})" if code is not None else ""
+                raise WriterProcessError(
+                    errno.EIO, f"the episode writer process died{how} before {op}")
+            assert self._conn is not None
+            try:
+                if not self._ready:
+                    self._recv(_READY_TIMEOUT_S)
+                    self._ready = True
+                self._conn.send((op, args))
+                result = _unpack(self._recv(REPLY_TIMEOUT_S))
+            except (EOFError, OSError, TimeoutError) as exc:
+                code = self._proc.exitcode if self._proc is not None else None
+                self._reap()
+                raise WriterProcessError(
+                    errno.EIO, f"the episode writer process died (exit code {code}) during "
+                    f"{op}" if code is not None else
+                    f"the episode writer process stopped answering during {op} ({exc})"
+                ) from exc
+        if isinstance(result, BaseException):
+            raise result
+        return result
+
+    def _recv(self, timeout: float) -> Any:
+        assert self._conn is not None
+        if not self._conn.poll(timeout):
+            raise TimeoutError(f"no reply in {timeout:.0f} s")
+        return self._conn.recv()
+
+    def open(self, out_dir: Path, meta: EpisodeMeta, cameras: Mapping[str, CameraInfo],
+             predictions: bool = False, human_marks: bool = False) -> RemoteEpisodeWriter:
+        """Start an episode in the child; same arguments and errors as EpisodeWriter()."""
+        path = self.call("open", (Path(out_dir), meta, dict(cameras), predictions,
+                                  human_marks))
+        assert self.pid is not None
+        return RemoteEpisodeWriter(self, Path(path), self.pid)
+
+    def close(self) -> None:
+        """End the child (an open episode in it stays a `.partial`: discard it first)."""
+        with self._lock:
+            self._reap()
+
+
+class RemoteEpisodeWriter:
+    """EpisodeWriter's interface (add_step / save / discard / path / len) over the pipe."""
+
+    def __init__(self, process: WriterProcess, path: Path, pid: int) -> None:
+        self._process = process
+        self._pid = pid
+        self._path = path
+        self._n_steps = 0
+        self._done = False
+
+    @property
+    def path(self) -> Path:
+        return self._path
+
+    def __len__(self) -> int:
+        return self._n_steps
+
+    def add_step(self, **step: Any) -> None:
+        self._process.call("step", step, self._pid)
+        self._n_steps += 1
+
+    def save(self, success: bool, extra_attrs: Mapping[str, AttrValue] | None = None) -> Path:
+        try:
+            self._path = Path(self._process.call("save", (success, extra_attrs), self._pid))
+        except WriterProcessError:
+            self._path.unlink(missing_ok=True)  # the child is gone and so is its flock
+            raise
+        self._done = True
+        return self._path
+
+    def discard(self) -> None:
+        """Close and delete the partial file; works whether or not the child survived."""
+        if self._done:
+            return
+        self._done = True
+        try:
+            self._process.call("discard", None, self._pid)
+        except WriterProcessError:
+            pass  # HDF5 crashed while closing the broken file; the child is gone
+        finally:
+            self._path.unlink(missing_ok=True)
