@@ -51,6 +51,7 @@ from teleop_app.server.dashboard_proxy import DashboardProxy
 from teleop_app.server.certs import ensure_certificate, lan_ip
 from teleop_app.server.xr_server import XRServer, make_ssl_context
 from teleop_app.teleop.keyboard import KEYMAP, KeyPress
+from teleop_app.teleop.operator import OperatorSeat
 from teleop_app.teleop.pose_bus import PosePublisher, PoseSubscriber
 from teleop_app.teleop.safety import SafetyConfig
 from teleop_app.teleop.xr_input import XRInput
@@ -115,9 +116,11 @@ class TeleopApp:
         self.pose_in = (PoseSubscriber(self.bus, bus.keys, self.xr)
                         if self.bus is not None and cfg.pose_from_bus else None)
         self.jobs = JobManager(cfg.jobs_folder, cfg.max_jobs)
+        # One operator at a time over headsets, keyboard pages and dashboard tabs.
+        self.seat = OperatorSeat()
         self.xr_server = XRServer(cfg.host, cfg.xr_port, self.policy, self.xr, self.status,
                                   ssl_context, on_key=self._on_key, on_pose=self.pose_out,
-                                  routes=(JobsAPI(self.jobs).register,))
+                                  routes=(JobsAPI(self.jobs).register,), seat=self.seat)
         self.message = self.recovery.notice
         self.prompt: PromptBox | None = None  # the operator's prompt box (dashboard)
         self.runner = PolicyRunner(self)  # closed-loop policy runs (policy_run/)
@@ -315,6 +318,7 @@ class TeleopApp:
             "safety_state": loop.safety_state,
             "pose_hz": round(self.xr.rate.rate(), 1),
             "xr_clients": self.xr_server.clients,
+            "control": self.seat.view(),
             "rejected_messages": self.xr_server.rejected + (
                 self.pose_in.rejected if self.pose_in is not None else 0),
             "rejected_jumps": loop.rejected_jumps,

@@ -6,10 +6,12 @@
   const params = new URLSearchParams(location.search);
   const token = params.get("token");
   const wsUrl = (location.protocol === "https:" ? "wss://" : "ws://") + location.host +
-    "/ws" + (token ? "?token=" + encodeURIComponent(token) : "");
+    "/ws?client=headset" + (token ? "&token=" + encodeURIComponent(token) : "");
   const button = document.getElementById("enter-vr");
   const statusEl = document.getElementById("status");
   const supportEl = document.getElementById("support");
+  const controlEl = document.getElementById("control");
+  const takeButton = document.getElementById("take-control");
   let ws = null;
   let appStatus = {};
   let seq = 0;
@@ -20,6 +22,7 @@
     ws.onopen = () => { statusEl.textContent = "connected"; };
     ws.onmessage = (ev) => {
       try { appStatus = JSON.parse(ev.data); } catch (e) { return; }
+      showControl(appStatus.control || {});
       statusEl.textContent =
         `connected  engaged=${appStatus.engaged}  recording=${appStatus.recording}\n` +
         `ee=${(appStatus.ee_pos || []).map((v) => v.toFixed(3)).join(", ")}  ` +
@@ -28,6 +31,19 @@
     ws.onclose = () => { statusEl.textContent = "disconnected; retrying"; setTimeout(connect, 1000); };
   }
   connect();
+
+  // One operator at a time (teleop_app/teleop/operator.py): a watcher's poses are ignored.
+  function showControl(c) {
+    if (c.you) controlEl.textContent = "You control the robot.";
+    else if (c.taken_by) controlEl.textContent = `Control taken by ${c.taken_by}: you are watching.`;
+    else if (c.operator) controlEl.textContent = `Watching: ${c.operator} controls the robot.`;
+    else controlEl.textContent = "Nobody controls the robot: your first move takes control.";
+    controlEl.className = c.you ? "you" : (c.operator ? "watching" : "");
+    takeButton.disabled = !!c.you || !c.operator;
+  }
+  takeButton.addEventListener("click", () => {
+    if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ v: 1, type: "take_control" }));
+  });
 
   function poseOf(transform) {
     const p = transform.position, q = transform.orientation;
@@ -72,7 +88,9 @@
       // The view is a status colour: the operator looks at the robot, not at the page.
       const layer = session.renderState.baseLayer;
       gl.bindFramebuffer(gl.FRAMEBUFFER, layer.framebuffer);
-      if (appStatus.recording) gl.clearColor(0.45, 0.05, 0.05, 1);
+      const control = appStatus.control || {};
+      if (control.operator && !control.you) gl.clearColor(0.1, 0.1, 0.4, 1);  // watching
+      else if (appStatus.recording) gl.clearColor(0.45, 0.05, 0.05, 1);
       else if (appStatus.engaged) gl.clearColor(0.05, 0.35, 0.1, 1);
       else gl.clearColor(0.15, 0.15, 0.15, 1);
       gl.clear(gl.COLOR_BUFFER_BIT);

@@ -87,6 +87,7 @@ class ControlLoop:
         self._gizmo_target: Pose | None = None
         self._gizmo_gripper: float | None = None
         self._last_frame_used: float | None = None
+        self._xr_source = ""  # the client whose frames the clutch is anchored to
         self._latencies: list[float] = []
         self._rate = RateMeter()
         self._running = threading.Event()
@@ -172,6 +173,11 @@ class ControlLoop:
         if received is None or controller is None:
             self.clutch.release()
             return None, None, 0.0, None
+        if received.source != self._xr_source:
+            # Another operator's headset: its hand is elsewhere, so re-anchor (a grip
+            # already held on it engages afresh below, without a jump).
+            self._xr_source = received.source
+            self.clutch.release()
         age = now - received.received
         if age > self.safety.config.stale_after:
             if self.clutch.engaged:

@@ -16,6 +16,7 @@ import viser
 from robograsp.errors import RoboGraspError
 from robograsp.tasks.registry import TASKS
 from robograsp.detection.draw import draw_boxes
+from teleop_app.dashboard.control_panel import ControlPanel
 from teleop_app.dashboard.jobs_panel import JobsPanel
 from teleop_app.dashboard.policy_panel import PolicyPanel
 from teleop_app.dashboard.prompt_view import PromptView
@@ -44,6 +45,9 @@ class Dashboard:
         self._twin = app.robot.twin
         self.view = TwinSceneView(self.server, self._twin.model)
         self._dragging = False
+        self._syncing_gripper = False  # the slider is being set from here, not by a user
+        # Before the GUI: a tab that connects gets its Control folder first.
+        self.control = ControlPanel(self.server, app.seat)
         self._build_gui()
         self._last_snapshot_time = -1.0
         self.scene_updates = 0
@@ -56,6 +60,7 @@ class Dashboard:
     def _build_gui(self) -> None:
         gui, app = self.server.gui, self.app
         twin = app.robot.twin
+        gated = self.control.gated  # motion input: the operator's only (see control_panel)
         self.gizmo = self.server.scene.add_transform_controls(
             "/target", scale=0.12, disable_rotations=True,
             position=tuple(app.loop.safety.commanded.pos))
@@ -72,19 +77,19 @@ class Dashboard:
             self.target_dd = gui.add_dropdown("Target", list(twin.task.target_names),
                                               initial_value=twin.target)
             reset = gui.add_button("Reset scene", icon="refresh")
-            self.task_dd.on_update(lambda _: self._on_task())
-            self.target_dd.on_update(lambda _: self._guard(
-                lambda: app.reset_scene(self.task_dd.value, self.target_dd.value)))
-            reset.on_click(lambda _: self._guard(app.reset_scene))
+            self.task_dd.on_update(gated(self._on_task))
+            self.target_dd.on_update(gated(lambda: self._guard(
+                lambda: app.reset_scene(self.task_dd.value, self.target_dd.value))))
+            reset.on_click(gated(lambda: self._guard(app.reset_scene)))
         with gui.add_folder("Teleop"):
             self.status_md = gui.add_markdown("starting…")
             self.gripper = gui.add_slider("Gripper", min=0.0, max=1.0, step=0.01,
                                           initial_value=0.0)
-            self.gripper.on_update(lambda _: app.loop.set_gripper(self.gripper.value))
+            self.gripper.on_update(self._on_gripper)
             calibrate = gui.add_button("Calibrate headset (face forward)")
-            calibrate.on_click(lambda _: self._note(
+            calibrate.on_click(gated(lambda: self._note(
                 "headset calibrated" if app.loop.calibrate_from_head()
-                else "no headset pose yet"))
+                else "no headset pose yet")))
         with gui.add_folder("Recording"):
             self.rec_md = gui.add_markdown("idle")
             self.outcome = gui.add_dropdown("Outcome", ["auto", "success", "failure"],
@@ -105,12 +110,28 @@ class Dashboard:
             self.replay_btn.on_click(lambda _: self._toggle_replay())
         self.player: EpisodePlayer | None = None
         self.jobs_panel = JobsPanel(self.server, app.jobs, app.cfg.out, twin.task.name)
-        self.policy_panel = PolicyPanel(self.server, app)
+        self.policy_panel = PolicyPanel(self.server, app, gated)
 
     def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
-        # While dragging, the gizmo is the operator's; otherwise it follows the target.
+        # While dragging, the gizmo is the operator's; otherwise it follows the target
+        # (which also puts a watcher's drag back where it was).
+        if not self.control.allows(event):
+            self._dragging = False
+            return
         self._dragging = event.phase != "end"
         self.app.loop.set_gizmo_target(np.array(self.gizmo.position))
+
+    def _on_gripper(self, event: viser.GuiEvent) -> None:
+        if self._syncing_gripper:
+            return
+        if self.control.allows(event):
+            self.app.loop.set_gripper(self.gripper.value)
+            return
+        self._syncing_gripper = True  # a watcher moved the shared slider: put it back
+        try:
+            self.gripper.value = round(float(self.app.loop.gripper), 2)
+        finally:
+            self._syncing_gripper = False
 
     def _note(self, text: str) -> None:
         self.app.message = text
@@ -209,10 +230,14 @@ class Dashboard:
             handle.image = image
 
     def _update_status(self) -> None:
+        self.control.update()
         s = self.app.status()
         clutch = "ENGAGED" if s["engaged"] else "released"
         self.status_md.content = (
             f"**Clutch** {clutch} · source `{s['source']}` · safety `{s['safety_state']}`  \n"
+            f"**Operator** {s['control']['operator'] or 'nobody'} · watching "
+            f"{max(0, s['control']['clients'] - (1 if s['control']['operator'] else 0))} · "
+            f"ignored {s['control']['ignored_inputs']} inputs  \n"
             f"**Pose stream** {s['pose_hz']:.0f} Hz · headsets {s['xr_clients']} · "
             f"rejected {s['rejected_messages']} msgs, {s['rejected_jumps']} jumps  \n"
             f"**Loop** {s['loop_hz']:.0f} Hz · IK error {s['ik_error_mm']:.2f} mm · "

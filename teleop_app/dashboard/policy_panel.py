@@ -31,6 +31,7 @@ TYPED = "(path below)"
 HORIZON_COLOUR = (255, 120, 0)  # the predicted horizon (spline)
 CHUNK_COLOUR = (0, 200, 255)  # the executed chunk (points)
 BOX_COLOUR = (60, 255, 60)  # the grasp box the policy sees (front feed, RGB; green)
+Gate = Callable[[Callable[[], object]], Callable[[object], None]]
 
 
 def draw_policy_box(image: np.ndarray, box: np.ndarray, label: str) -> np.ndarray:
@@ -50,8 +51,12 @@ def draw_policy_box(image: np.ndarray, box: np.ndarray, label: str) -> np.ndarra
 
 
 class PolicyPanel:
-    def __init__(self, server: viser.ViserServer, app: TeleopApp) -> None:
+    def __init__(self, server: viser.ViserServer, app: TeleopApp,
+                 gated: Gate | None = None) -> None:
+        """gated: wraps the callbacks that move the arm (Run, Resume) so that only the
+        operator's clicks act (control_panel.py); Stop is open to every client."""
         self.server, self.app = server, app
+        self._gated: Gate = gated if gated is not None else (lambda f: lambda _: f())
         self._extra_dirs = (Path(app.cfg.out).parent / "runs",)
         self._spline: object | None = None
         self._points: object | None = None
@@ -82,9 +87,9 @@ class PolicyPanel:
                                              disabled=True)
             self.state_md = gui.add_markdown("idle")
         self.refresh_btn.on_click(lambda _: self.refresh())
-        self.run_btn.on_click(lambda _: self.run())
+        self.run_btn.on_click(self._gated(self.run))
         self.stop_btn.on_click(lambda _: self.stop_run())
-        self.resume_btn.on_click(lambda _: self._guard(self.app.runner.resume))
+        self.resume_btn.on_click(self._gated(lambda: self._guard(self.app.runner.resume)))
 
     def _choices(self) -> list[str]:
         runs = [str(p) for p in finished_runs(self.app.jobs, self._extra_dirs)]

@@ -3,7 +3,8 @@
 Served by aiohttp on its own thread and event loop:
     GET /             web/index.html (the WebXR page) and its static files
     GET /keyboard     web/keyboard.html (keyboard teleop for laptop rehearsals)
-    GET /ws           WebSocket: XR frames in (robograsp xr_messages), status out at 5 Hz
+    GET /ws           WebSocket: XR frames and keys in (xr_messages, keyboard), status out
+                      at 5 Hz; each connection is a client of the operator seat (operator.py)
     GET /api/status   JSON status of the app
     /api/jobs ...     background jobs (teleop_app/jobs/api.py), added through `routes`
 HTTPS with a self-signed certificate by default (WebXR needs a secure context); plain
@@ -24,7 +25,8 @@ from aiohttp import WSMsgType, web
 
 from teleop_app.security import AccessPolicy
 from teleop_app.server.background import BackgroundServer
-from teleop_app.teleop.keyboard import KeyPress, is_key_message, parse_key
+from teleop_app.teleop.keyboard import KeyPress, is_command_message, parse_key
+from teleop_app.teleop.operator import Client, OperatorSeat
 from teleop_app.teleop.xr_input import XRInput
 from teleop_app.teleop.xr_messages import MAX_MESSAGE_BYTES, XRMessageError, parse_xr_frame
 
@@ -44,9 +46,13 @@ class XRServer:
                  status: StatusProvider, ssl_context: ssl.SSLContext | None,
                  on_key: KeyHandler | None = None, web_dir: Path = WEB_DIR,
                  on_pose: PoseForwarder | None = None,
-                 routes: tuple[RouteHook, ...] = ()) -> None:
-        """on_pose: called with each valid pose message as received (the zenoh bus);
-        routes: hooks that add more API routes (behind the same token check)."""
+                 routes: tuple[RouteHook, ...] = (), seat: OperatorSeat | None = None
+                 ) -> None:
+        """on_pose: called with each valid pose message from the operator (the zenoh bus);
+        routes: hooks that add more API routes (behind the same token check); seat: who
+        may control (a private one when not given)."""
+        self.seat = seat if seat is not None else OperatorSeat()
+        self._connections = 0
         self.host, self.port = host, port
         self.policy = policy
         self.xr = xr
@@ -85,18 +91,18 @@ class XRServer:
         ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE_BYTES * 4, heartbeat=5.0)
         await ws.prepare(request)
         self.clients += 1
-        sender = asyncio.ensure_future(self._send_status(ws))
+        self._connections += 1
+        kind = request.query.get("client", "headset")
+        kind = kind if kind in ("headset", "keyboard") else "headset"
+        client = Client(f"ws-{self._connections}",
+                        f"{kind} {self._connections} ({request.remote or '?'})")
+        self.seat.connect(client)
+        sender = asyncio.ensure_future(self._send_status(ws, client.id))
         try:
             async for msg in ws:
                 if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY):
                     try:
-                        key = is_key_message(msg.data)
-                        if key is not None and self.on_key is not None:
-                            self.on_key(parse_key(key))
-                        else:
-                            self.xr.push(parse_xr_frame(msg.data))
-                            if self.on_pose is not None:
-                                self.on_pose(msg.data)
+                        self._on_message(client.id, msg.data)
                     except XRMessageError as exc:
                         self.rejected += 1
                         self.last_reject_reason = str(exc)
@@ -107,12 +113,31 @@ class XRServer:
         finally:
             sender.cancel()
             self.clients -= 1
+            self.seat.disconnect(client.id)
         return ws
 
-    async def _send_status(self, ws: web.WebSocketResponse) -> None:
+    def _on_message(self, client_id: str, data: str | bytes) -> None:
+        """Validate first (rejects are counted whoever sent them), then obey the operator
+        only; a watcher's valid input is dropped and counted by the seat."""
+        command = is_command_message(data)
+        if command is not None and command["type"] == "take_control":
+            self.seat.take(client_id)
+        elif command is not None:
+            key = parse_key(command)
+            if self.on_key is not None and self.seat.allows(client_id):
+                self.on_key(key)
+        else:
+            frame = parse_xr_frame(data)
+            if self.seat.allows(client_id):
+                self.xr.push(frame, source=client_id)
+                if self.on_pose is not None:
+                    self.on_pose(data)
+
+    async def _send_status(self, ws: web.WebSocketResponse, client_id: str) -> None:
         while not ws.closed:
             try:
-                await ws.send_str(json.dumps({"type": "status", **self.status()}))
+                await ws.send_str(json.dumps({"type": "status", **self.status(),
+                                              "control": self.seat.view(client_id)}))
             except (ConnectionError, RuntimeError):
                 return
             await asyncio.sleep(0.2)

@@ -40,12 +40,18 @@ def parse_key(msg: dict[str, object]) -> KeyPress:
     return KeyPress(key)
 
 
-def is_key_message(raw: str | bytes) -> dict[str, object] | None:
-    """The decoded message if it is a key press, else None (to be parsed as an XR frame)."""
+# Short messages that are not XR frames: a key press, or {"v": 1, "type": "take_control"}
+# (teleop_app/teleop/operator.py).
+COMMAND_TYPES = ("key", "take_control")
+
+
+def is_command_message(raw: str | bytes) -> dict[str, object] | None:
+    """The decoded message if it is a key press or a control command, else None (to be
+    parsed as an XR frame)."""
     if len(raw) > 256:
         return None
     try:
         msg = json.loads(raw)
     except (ValueError, UnicodeDecodeError):
         return None
-    return msg if isinstance(msg, dict) and msg.get("type") == "key" else None
+    return msg if isinstance(msg, dict) and msg.get("type") in COMMAND_TYPES else None

@@ -23,6 +23,7 @@ PRESS = 0.5
 class ReceivedFrame:
     frame: XRFrame
     received: float  # time.monotonic() on arrival [s]
+    source: str = ""  # which client sent it (a change re-anchors the clutch)
 
 
 class XRInput:
@@ -42,10 +43,13 @@ class XRInput:
         self.rate = RateMeter()
         self.frames = 0
 
-    def push(self, frame: XRFrame, received: float | None = None) -> None:
+    def push(self, frame: XRFrame, received: float | None = None, source: str = "") -> None:
+        """source: the sending client; when it changes (another operator took the seat)
+        buttons already held on the new headset are not taken as presses."""
         now = time.monotonic() if received is None else received
         with self._lock:
-            self._latest = ReceivedFrame(frame, now)
+            new_source = self._latest is not None and self._latest.source != source
+            self._latest = ReceivedFrame(frame, now, source)
             self.frames += 1
         self.rate.tick(now)
         controller = frame.controllers.get(self.hand)
@@ -53,7 +57,8 @@ class XRInput:
             return
         for index, name in ((BUTTON_A, "a"), (BUTTON_B, "b")):
             pressed = controller.button(index) > PRESS
-            if pressed and not self._pressed[index] and self.on_button is not None:
+            if (pressed and not self._pressed[index] and not new_source
+                    and self.on_button is not None):
                 self.on_button(name)
             self._pressed[index] = pressed
 

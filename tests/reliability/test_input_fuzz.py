@@ -26,7 +26,7 @@ from robograsp.nodes.arm_node import ArmNode, ArmNodeConfig
 from robograsp.nodes.sim_arm import SimArmConfig, SimArmDriver
 from robograsp.sim.robot_spec import load_robot_spec
 from teleop_app.app import TeleopApp
-from teleop_app.teleop.keyboard import is_key_message
+from teleop_app.teleop.keyboard import is_command_message
 from teleop_app.teleop.xr_messages import MAX_MESSAGE_BYTES, XRMessageError, parse_xr_frame
 from tests.teleop_app.conftest import free_port, run_async, start_app
 from tests.teleop_app.test_xr_websocket import xr_frame
@@ -90,7 +90,7 @@ def bad_message(draw: st.DrawFn) -> str | bytes:
 
 
 def _rejected_locally(raw: str | bytes) -> bool:
-    if is_key_message(raw) is not None:
+    if is_command_message(raw) is not None:
         return True  # key messages with a bad version are rejected by parse_key
     try:
         parse_xr_frame(raw)
