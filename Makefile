@@ -13,7 +13,7 @@ endif
 
 NODE_STAMP := tests/browser/node_modules/.installed
 
-.PHONY: install sim test bench clean
+.PHONY: install sim test bench soak clean
 
 install: $(STAMP) $(NODE_STAMP)
 
@@ -43,6 +43,10 @@ bench: install
 	$(PY) -m benchmarks.run
 	$(PY) -m benchmarks.teleop
 	$(PY) -m benchmarks.bus
+
+# 30 minutes of a lab session's load on the twin (tests/reliability/soak.py; not in CI).
+soak: install
+	MUJOCO_GL=egl $(PY) -m tests.reliability.soak --minutes 30 --out soak
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -326,6 +326,7 @@ class TeleopApp:
             "ik_error_mm": round(loop.ik_error_mm, 3),
             "latency_ms_p50": round(loop.latency_ms_p50, 3),
             "latency_ms_p99": round(loop.latency_ms_p99, 3),
+            "loop_jitter_ms_p99": round(loop.jitter_ms_p99, 3),
             "recording": rec.recording,
             "frames": rec.frames,
             "dropped_frames": rec.dropped,

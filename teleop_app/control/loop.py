@@ -61,6 +61,7 @@ class LoopStatus:
     latency_ms_p50: float
     latency_ms_p99: float
     rejected_jumps: int
+    jitter_ms_p99: float  # how late ticks started, over the last 2000 or fewer [ms]
 
 
 class ControlLoop:
@@ -275,4 +276,6 @@ class ControlLoop:
                 latency_ms_p50=float(np.percentile(lat, 50)),
                 latency_ms_p99=float(np.percentile(lat, 99)),
                 rejected_jumps=self.safety.stats.rejected_jumps,
+                jitter_ms_p99=float(np.percentile(self.jitter_ms, 99)) if self.jitter_ms
+                else 0.0,
             )

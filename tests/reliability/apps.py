@@ -47,7 +47,8 @@ class AppProcess:
 
     def __init__(self, tmp: Path, out: Path, *, token: str | None = None,
                  host: str = "127.0.0.1", fps: float = 20.0, debug_logging: bool = False,
-                 file_size_limit: int | None = None) -> None:
+                 file_size_limit: int | None = None, extra_args: tuple[str, ...] = ()
+                 ) -> None:
         self.out = out
         self.token = token
         self.port, self.xr_port = free_port(), free_port()
@@ -58,6 +59,7 @@ class AppProcess:
                 "--jobs-dir", str(tmp / "jobs")]
         if token is not None:
             args += ["--token", token]
+        args += list(extra_args)
         cmd = ([sys.executable, "-c", DEBUG_MAIN, *args] if debug_logging
                else [sys.executable, "-m", "teleop_app.cli", *args])
         self._log = open(self.log_path, "wb")
@@ -91,6 +93,10 @@ class AppProcess:
                 self.kill()
                 raise TimeoutError(f"teleop-app did not start:\n{self.log()}")
             time.sleep(0.1)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
 
     def alive(self) -> bool:
         return self.proc.poll() is None

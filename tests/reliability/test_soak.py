@@ -1,0 +1,31 @@
+"""`make soak` in half a minute: the soak script runs the real app under load, saves and
+checks its episodes, and writes its figures (the 30-minute run is not in `make test`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.reliability import soak
+
+pytestmark = pytest.mark.slow
+
+
+def test_a_short_soak_records_every_episode_and_reports(tmp_path: Path,
+                                                        tiny_detector: Path) -> None:
+    out = tmp_path / "soak"
+    code = soak.main(["--minutes", "0.5", "--episode-seconds", "8", "--sample-seconds", "2",
+                      "--warmup-seconds", "6", "--detector", str(tiny_detector),
+                      "--task", "pick_goods", "--out", str(out)])
+    result = json.loads((out / "soak.json").read_text())
+    summary = result["summary"]
+    assert code == 0, summary["failures"]
+    # 30 s of 8 s episodes: three full ones and the short last one, all intact.
+    assert summary["episodes_saved"] == 4 and summary["episodes_bad"] == 0, result["episodes"]
+    assert summary["dropped_frames"] == 0 and summary["app_exit_code"] == 0
+    full = [e for e in result["episodes"] if e["seconds"] > 6]
+    assert len(full) == 3 and all(e["frames"] > 8 * 30 * 0.8 for e in full), full
+    assert len(result["samples"]) >= 10 and summary["detector_hz_median"] > 0
+    assert (out / "soak.png").stat().st_size > 10_000
