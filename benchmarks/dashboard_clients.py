@@ -1,0 +1,149 @@
+"""Does watching cost control? The control loop's rate and timing with 0, 1 and 5 headless
+Chromium dashboard tabs open (`python -m benchmarks.dashboard_clients [--seconds 15]`).
+
+`teleop-app --sim` runs in its own process (cameras at 30 fps, dashboard on) while a headset
+streams XR frames at 120 Hz with the clutch held over the real WebSocket, so the loop is
+doing real work; each tab renders the twin in 3D (SwiftShader) and both camera feeds.
+After the tabs have loaded, /api/status is sampled every second for `--seconds`: loop rate,
+tick lateness p99 and pose -> command latency p99. Prints a markdown table and one JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import os
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import aiohttp
+import numpy as np
+
+from benchmarks.common import machine_info
+from tests.reliability.apps import AppProcess
+
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+                 "--enable-unsafe-swiftshader", "--disable-background-networking"]
+CLIENTS = (0, 1, 5)
+
+
+def _frame(seq: int, t: float) -> str:
+    a = 2 * math.pi * t / 8.0
+    return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": t,
+                       "head": {"p": [0, 1.6, 0], "q": [0, 0, 0, 1]},
+                       "controllers": {"right": {
+                           "p": [0.05 * math.cos(a), 1.2 + 0.05 * math.sin(a), -0.3],
+                           "q": [0, 0, 0, 1], "buttons": [0, 1, 0, 0, 0, 0]}}})
+
+
+class Headset(threading.Thread):
+    """XR frames at 120 Hz on its own thread and event loop, until stopped."""
+
+    def __init__(self, base: str) -> None:
+        super().__init__(daemon=True)
+        self.base = base
+        self.stopping = threading.Event()
+
+    def run(self) -> None:
+        asyncio.run(self._stream())
+
+    async def _stream(self) -> None:
+        async with aiohttp.ClientSession() as s, s.ws_connect(f"{self.base}/ws") as ws:
+            start, k = time.monotonic(), 0
+            while not self.stopping.is_set():
+                await ws.send_str(_frame(k, time.monotonic() - start))
+                k += 1
+                await asyncio.sleep(max(0.0, start + k / 120.0 - time.monotonic()))
+
+
+def _sample(app: AppProcess, seconds: float) -> dict[str, float]:
+    rows = []
+    for _ in range(int(seconds)):
+        time.sleep(1.0)
+        s = app.status()
+        rows.append((s["loop_hz"], s["loop_jitter_ms_p99"], s["latency_ms_p99"],
+                     s["pose_hz"]))
+    arr = np.array(rows)
+    return {"loop_hz_median": float(np.median(arr[:, 0])), "loop_hz_min": float(arr[:, 0].min()),
+            "jitter_ms_p99_median": float(np.median(arr[:, 1])),
+            "latency_ms_p99_median": float(np.median(arr[:, 2])),
+            "pose_hz_median": float(np.median(arr[:, 3]))}
+
+
+def _browser_executable(nice: int, tmp: Path) -> str:
+    """Chromium, or a wrapper that starts it at a lower priority (`nice`), which stands in
+    for browsers on other machines: the app then pays only for serving them."""
+    if nice == 0:
+        return "/usr/bin/chromium"
+    wrapper = tmp / "chromium-niced"
+    wrapper.write_text(f'#!/bin/sh\nexec nice -n {nice} /usr/bin/chromium "$@"\n')
+    wrapper.chmod(0o755)
+    return str(wrapper)
+
+
+def run(seconds: float, nice: int = 0) -> dict[str, Any]:
+    from playwright.sync_api import sync_playwright
+
+    results: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        app = AppProcess(Path(tmp), Path(tmp) / "rec", fps=30.0)
+        headset = Headset(app.base)
+        headset.start()
+        try:
+            with sync_playwright() as pw:
+                browser = pw.chromium.launch(
+                    executable_path=_browser_executable(nice, Path(tmp)), headless=True,
+                    args=CHROMIUM_ARGS)
+                pages: list[Any] = []
+                for n in CLIENTS:
+                    while len(pages) < n:
+                        page = browser.new_context(viewport={"width": 1280,
+                                                             "height": 900}).new_page()
+                        page.goto(f"http://127.0.0.1:{app.port}/")
+                        page.get_by_role("button", name="Start recording").wait_for(
+                            state="visible", timeout=60_000)
+                        pages.append(page)
+                    time.sleep(3.0)  # tabs settled, status windows refreshed
+                    results[str(n)] = _sample(app, seconds)
+                    print(f"{n} tabs: {results[str(n)]}", flush=True)
+                browser.close()
+        finally:
+            headset.stopping.set()
+            headset.join(timeout=5)
+            app.stop()
+    return results
+
+
+def markdown(results: dict[str, Any]) -> str:
+    lines = ["| dashboard tabs | loop rate median (min) | tick lateness p99 | "
+             "pose → command p99 | pose rate |", "|---:|---:|---:|---:|---:|"]
+    for n, r in results.items():
+        lines.append(f"| {n} | {r['loop_hz_median']:.0f} Hz ({r['loop_hz_min']:.0f}) | "
+                     f"{r['jitter_ms_p99_median']:.2f} ms | {r['latency_ms_p99_median']:.2f} ms"
+                     f" | {r['pose_hz_median']:.0f} Hz |")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.dashboard_clients")
+    parser.add_argument("--seconds", type=float, default=15.0)
+    parser.add_argument("--nice", type=int, default=0,
+                        help="run Chromium at this nice level (browsers elsewhere)")
+    args = parser.parse_args()
+    load = os.getloadavg()[0]
+    results = run(args.seconds, args.nice)
+    machine = machine_info()
+    machine["loadavg_1min"] = [load, os.getloadavg()[0]]
+    print(markdown(results))
+    print(json.dumps({"dashboard_clients": results, "browser_nice": args.nice,
+                      "machine": machine}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
