@@ -39,6 +39,8 @@ class ReproducePreset:
     """demo_scale: fraction of the paper's demos; policy_preset / policy_steps: `robograsp
     train` preset and step budget (None: the preset's); detector_*: `detector train`
     settings (None: its defaults); eval_per_position: rollouts per placement and target;
+    eval_min: at least this many rollouts per target (a one-position PickGoods item would
+    otherwise get a handful, and its rate would move in steps of 50 %);
     parallel: how many train / eval subprocesses run at once (1 torch thread each)."""
 
     name: str
@@ -52,15 +54,17 @@ class ReproducePreset:
     max_seconds: float
     parallel: int
     eval_cap: int | None = None  # at most this many rollouts per target
+    eval_min: int = 1
 
 
 PRESETS: dict[str, ReproducePreset] = {
     # CI: every stage runs, on a handful of episodes; the numbers mean nothing.
     "quick": ReproducePreset("quick", 0.005, "quick", 20, 24, 1, 96, 1, 1.5, 2, eval_cap=1),
     # Two CPU cores in about two hours (see docs/results/).
-    "cpu": ReproducePreset("cpu", 0.1, "cpu", None, 400, None, None, 2, 15.0, 2),
+    "cpu": ReproducePreset("cpu", 0.1, "cpu", None, 400, None, None, 2, 15.0, 2, eval_min=8),
     # The paper's data and model sizes, for a GPU.
-    "paper": ReproducePreset("paper", 1.0, "paper", None, 500, None, None, 5, 15.0, 1),
+    "paper": ReproducePreset("paper", 1.0, "paper", None, 500, None, None, 5, 15.0, 1,
+                             eval_min=20),
 }
 
 
@@ -75,7 +79,7 @@ def demos_for(target: TargetSpec, preset: ReproducePreset) -> int:
 
 
 def eval_episodes_for(target: TargetSpec, preset: ReproducePreset) -> int:
-    n = len(target.layouts) * preset.eval_per_position
+    n = max(len(target.layouts) * preset.eval_per_position, preset.eval_min)
     return n if preset.eval_cap is None else min(n, preset.eval_cap)
 
 

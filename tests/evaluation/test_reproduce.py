@@ -38,6 +38,10 @@ def test_demo_counts_follow_the_papers_proportions() -> None:
         for t in get_task(task).targets:
             assert demos_for(t, quick) >= len(t.layouts)
             assert eval_episodes_for(t, quick) >= 1
+    # A one-position PickGoods item still gets 8 rollouts at `cpu`: its rate moves in
+    # steps of 12.5 %, not 50 %.
+    assert {eval_episodes_for(t, cpu) for t in get_task("pick_goods").targets} == {8}
+    assert eval_episodes_for(get_task("pick_big").targets[0], cpu) == 16
 
 
 @pytest.mark.slow
