@@ -43,6 +43,7 @@ bench: install
 	$(PY) -m benchmarks.run
 	$(PY) -m benchmarks.teleop
 	$(PY) -m benchmarks.bus
+	$(PY) -m benchmarks.dashboard_clients
 
 # 30 minutes of a lab session's load on the twin (tests/reliability/soak.py; not in CI).
 soak: install

@@ -61,15 +61,23 @@ class Headset(threading.Thread):
                 await asyncio.sleep(max(0.0, start + k / 120.0 - time.monotonic()))
 
 
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (all its threads) so far [s]."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _sample(app: AppProcess, seconds: float) -> dict[str, float]:
     rows = []
+    cpu0, t0 = _cpu_seconds(app.pid), time.monotonic()
     for _ in range(int(seconds)):
         time.sleep(1.0)
         s = app.status()
         rows.append((s["loop_hz"], s["loop_jitter_ms_p99"], s["latency_ms_p99"],
                      s["pose_hz"]))
     arr = np.array(rows)
-    return {"loop_hz_median": float(np.median(arr[:, 0])), "loop_hz_min": float(arr[:, 0].min()),
+    app_cpu = (_cpu_seconds(app.pid) - cpu0) / (time.monotonic() - t0)
+    return {"app_cpu_percent": 100.0 * app_cpu,"loop_hz_median": float(np.median(arr[:, 0])), "loop_hz_min": float(arr[:, 0].min()),
             "jitter_ms_p99_median": float(np.median(arr[:, 1])),
             "latency_ms_p99_median": float(np.median(arr[:, 2])),
             "pose_hz_median": float(np.median(arr[:, 3]))}
@@ -86,12 +94,15 @@ def _browser_executable(nice: int, tmp: Path) -> str:
     return str(wrapper)
 
 
-def run(seconds: float, nice: int = 0) -> dict[str, Any]:
+def run(seconds: float, nice: int = 0, loop_priority: int = 10) -> dict[str, Any]:
     from playwright.sync_api import sync_playwright
 
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        app = AppProcess(Path(tmp), Path(tmp) / "rec", fps=30.0)
+        app = AppProcess(Path(tmp), Path(tmp) / "rec", fps=30.0,
+                         extra_args=("--loop-priority", str(loop_priority)))
+        results["loop_scheduling"] = app.wait_for(
+            lambda s: s["loop_scheduling"] != "not started")["loop_scheduling"]
         headset = Headset(app.base)
         headset.start()
         try:
@@ -120,12 +131,15 @@ def run(seconds: float, nice: int = 0) -> dict[str, Any]:
 
 
 def markdown(results: dict[str, Any]) -> str:
-    lines = ["| dashboard tabs | loop rate median (min) | tick lateness p99 | "
-             "pose → command p99 | pose rate |", "|---:|---:|---:|---:|---:|"]
+    lines = ["| dashboard tabs | app CPU (of one core) | loop rate median (min) | "
+             "tick lateness p99 | pose → command p99 | pose rate |",
+             "|---:|---:|---:|---:|---:|---:|"]
     for n, r in results.items():
-        lines.append(f"| {n} | {r['loop_hz_median']:.0f} Hz ({r['loop_hz_min']:.0f}) | "
-                     f"{r['jitter_ms_p99_median']:.2f} ms | {r['latency_ms_p99_median']:.2f} ms"
-                     f" | {r['pose_hz_median']:.0f} Hz |")
+        if not isinstance(r, dict):
+            continue
+        lines.append(f"| {n} | {r['app_cpu_percent']:.0f} % | {r['loop_hz_median']:.0f} Hz "
+                     f"({r['loop_hz_min']:.0f}) | {r['jitter_ms_p99_median']:.2f} ms | "
+                     f"{r['latency_ms_p99_median']:.2f} ms | {r['pose_hz_median']:.0f} Hz |")
     return "\n".join(lines)
 
 
@@ -134,11 +148,14 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--nice", type=int, default=0,
                         help="run Chromium at this nice level (browsers elsewhere)")
+    parser.add_argument("--loop-priority", type=int, default=10,
+                        help="teleop-app --loop-priority (0: normal scheduling)")
     args = parser.parse_args()
     load = os.getloadavg()[0]
-    results = run(args.seconds, args.nice)
+    results = run(args.seconds, args.nice, args.loop_priority)
     machine = machine_info()
     machine["loadavg_1min"] = [load, os.getloadavg()[0]]
+    print(f"control loop: {results['loop_scheduling']}; browsers at nice {args.nice}")
     print(markdown(results))
     print(json.dumps({"dashboard_clients": results, "browser_nice": args.nice,
                       "machine": machine}))

@@ -94,7 +94,8 @@ class TeleopApp:
         self.xr = XRInput(on_button=self._on_xr_button)
         self.safety_config = SafetyConfig()
         self.loop = ControlLoop(self.robot, self.ik, self.xr, self.safety_config,
-                                LoopConfig(rate_hz=cfg.control_hz))
+                                LoopConfig(rate_hz=cfg.control_hz,
+                                           realtime_priority=cfg.loop_priority))
         self.live: LiveDetector | None = None
         if cfg.detector is not None:
             self.live = LiveDetector(GraspDetector(cfg.detector),
@@ -327,6 +328,7 @@ class TeleopApp:
             "latency_ms_p50": round(loop.latency_ms_p50, 3),
             "latency_ms_p99": round(loop.latency_ms_p99, 3),
             "loop_jitter_ms_p99": round(loop.jitter_ms_p99, 3),
+            "loop_scheduling": self.loop.scheduling,
             "recording": rec.recording,
             "frames": rec.frames,
             "dropped_frames": rec.dropped,

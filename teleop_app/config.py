@@ -22,7 +22,8 @@ class AppConfig:
 
     host: interface for the XR endpoint and the dashboard; off loopback a token is needed.
     port: dashboard (Viser) port; xr_port: headset page, WebSocket and /api/status.
-    fps: camera and recording rate [Hz]; control_hz: control-loop rate [Hz].
+    fps: camera and recording rate [Hz]; control_hz: control-loop rate [Hz];
+    loop_priority: SCHED_FIFO priority of the control-loop thread where permitted (0: off).
     detector: grasp-detector weights (.pt) for the live overlay and recorded predictions.
     robot: the robot spec (built-in name or YAML); robot_kind: which Robot drives it, "sim"
     (the in-process twin) or "zenoh" (an arm node on the bus); cameras: "sim" (render the
@@ -43,6 +44,7 @@ class AppConfig:
     out: Path = Path("recordings")
     fps: float = 10.0
     control_hz: float = 200.0
+    loop_priority: int = 10  # SCHED_FIFO priority of the control loop thread (0: normal)
     seed: int = 0
     image_width: int = 320
     image_height: int = 240

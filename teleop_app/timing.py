@@ -8,10 +8,12 @@ from collections import deque
 
 class FixedRate:
     """A fixed schedule at `hz`: `sleep()` waits for the next slot; a thread that fell
-    behind skips the missed slots instead of bursting to catch up."""
+    behind skips the missed slots instead of bursting to catch up. min_sleep: sleep at least
+    this long [s] even when behind (a real-time thread must never hold a core)."""
 
-    def __init__(self, hz: float) -> None:
+    def __init__(self, hz: float, min_sleep: float = 0.0) -> None:
         self.period = 1.0 / hz
+        self.min_sleep = min_sleep
         self._next = time.monotonic()
 
     def lateness(self) -> float:
@@ -22,8 +24,10 @@ class FixedRate:
         self._next += self.period
         delay = self._next - time.monotonic()
         if delay > 0:
-            time.sleep(delay)
+            time.sleep(max(delay, self.min_sleep))
         else:
+            if self.min_sleep > 0:
+                time.sleep(self.min_sleep)
             self._next = time.monotonic()
 
 

@@ -7,6 +7,7 @@ a silent stream is noticed by the watchdog within one tick of `stale_after`.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -38,13 +39,39 @@ class Autopilot(Protocol):
 
 @dataclass(frozen=True)
 class LoopConfig:
+    """realtime_priority: run the loop thread under SCHED_FIFO at this priority (1-99; 0:
+    normal scheduling). Other work on the machine (a browser rendering the dashboard, a
+    training job) then cannot delay a tick; without the permission (CAP_SYS_NICE or an
+    rtprio limit) the loop runs normally and `scheduling` says why."""
+
     rate_hz: float = 200.0
     motion_scale: float = 1.0
     follow_rotation: bool = False
+    realtime_priority: int = 0
 
     def __post_init__(self) -> None:
         if not 50.0 <= self.rate_hz <= 1000.0:
             raise ConfigError(f"control rate must be 50..1000 Hz, got {self.rate_hz}")
+        if not 0 <= self.realtime_priority <= 99:
+            raise ConfigError(f"--loop-priority must be 0..99, got {self.realtime_priority}")
+
+
+MIN_SLEEP_S = 1e-4
+
+
+def set_realtime(priority: int) -> str:
+    """Put the calling thread under SCHED_FIFO (Linux: pid 0 = this thread only); returns
+    what it runs under, for the status."""
+    if priority <= 0:
+        return "normal"
+    if not hasattr(os, "sched_setscheduler"):
+        return "normal (no SCHED_FIFO on this OS)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return (f"normal (SCHED_FIFO {priority} refused: {exc.strerror}; grant CAP_SYS_NICE "
+                "or an rtprio limit)")
+    return f"SCHED_FIFO {priority}"
 
 
 @dataclass(frozen=True)
@@ -94,6 +121,7 @@ class ControlLoop:
         self._running = threading.Event()
         self._thread: threading.Thread | None = None
         self.ticks = 0
+        self.scheduling = "not started"
         self.ik_error = 0.0
         self.jitter_ms: list[float] = []
 
@@ -154,7 +182,10 @@ class ControlLoop:
             self._thread = None
 
     def _run(self) -> None:
-        rate = FixedRate(self.config.rate_hz)
+        self.scheduling = set_realtime(self.config.realtime_priority)
+        # A real-time thread that fell behind must still yield: never a busy core.
+        min_sleep = MIN_SLEEP_S if self.scheduling.startswith("SCHED_FIFO") else 0.0
+        rate = FixedRate(self.config.rate_hz, min_sleep=min_sleep)
         while self._running.is_set():
             self.jitter_ms.append(rate.lateness() * 1000.0)
             if len(self.jitter_ms) > 2000:

@@ -1,7 +1,8 @@
 """The Viser dashboard: the twin in 3D, camera feeds, teleop status and recording panel.
 
-A single update thread refreshes the 3D twin at `SCENE_HZ`, the camera images when a new
-snapshot arrives, and the status text at `STATUS_HZ`. GUI callbacks only call into the
+A single update thread refreshes the 3D twin at `SCENE_HZ`, the camera feeds at up to
+`FEED_HZ` (recording keeps the cameras' full rate; every feed update is encoded and sent to
+every tab, so previews need not match it), and the status text at `STATUS_HZ`. GUI callbacks only call into the
 app; they never touch the robot or the disk themselves.
 """
 
@@ -28,6 +29,7 @@ if TYPE_CHECKING:
     from teleop_app.app import TeleopApp
 
 SCENE_HZ = 30.0
+FEED_HZ = 15.0
 STATUS_HZ = 5.0
 
 
@@ -179,12 +181,14 @@ class Dashboard:
     def _run(self) -> None:
         rate = FixedRate(SCENE_HZ)
         status_every = max(1, int(SCENE_HZ / STATUS_HZ))
+        feed_every = max(1, round(SCENE_HZ / FEED_HZ))
         i = 0
         while self._running.is_set():
             try:
                 if not self.replaying:
                     self._update_scene()
-                    self._update_images()
+                    if i % feed_every == 0:
+                        self._update_images()
                 if i % status_every == 0:
                     self._update_status()
             except Exception as exc:  # noqa: BLE001 - a display glitch must not kill the UI
@@ -240,7 +244,9 @@ class Dashboard:
             f"ignored {s['control']['ignored_inputs']} inputs  \n"
             f"**Pose stream** {s['pose_hz']:.0f} Hz · headsets {s['xr_clients']} · "
             f"rejected {s['rejected_messages']} msgs, {s['rejected_jumps']} jumps  \n"
-            f"**Loop** {s['loop_hz']:.0f} Hz · IK error {s['ik_error_mm']:.2f} mm · "
+            f"**Loop** {s['loop_hz']:.0f} Hz "
+            f"({'real-time' if s['loop_scheduling'].startswith('SCHED') else 'normal'}) · "
+            f"IK error {s['ik_error_mm']:.2f} mm · "
             f"latency p50 {s['latency_ms_p50']:.2f} ms  \n"
             f"**EE** ({', '.join(f'{v:.3f}' for v in s['ee_pos'])}) m · gripper "
             f"{s['gripper']:.2f}  \n"

@@ -1,7 +1,7 @@
 """The twin in the dashboard's 3D view: MJCF geoms as viser meshes, one frame per body.
 
-Meshes are sent once; each update only moves the body frames (position + quaternion),
-batched in one viser message flush, so 30 Hz costs a few kB/s per client.
+Meshes are sent once; each update only moves the body frames that moved (position +
+quaternion), batched in one viser message flush, so 30 Hz costs a few kB/s per client.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import trimesh
 import viser
 
 ROOT = "/twin"
+MOVE_EPS = 1e-5  # [m] and quaternion units: below this a body has not moved
 
 
 def _geom_mesh(gtype: int, size: np.ndarray) -> trimesh.Trimesh | None:
@@ -37,6 +38,7 @@ class TwinSceneView:
         self.server = server
         self.model = model
         self._frames: dict[int, viser.FrameHandle] = {}
+        self._sent: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # last pose sent per body
         self._draw()
 
     def _draw(self) -> None:
@@ -63,13 +65,22 @@ class TwinSceneView:
             )
 
     def update(self, data: mujoco.MjData) -> None:
-        """Move every body to its pose in `data` (call with the twin's lock held)."""
+        """Move every body to its pose in `data` (call with the twin's lock held).
+
+        Only bodies that moved are sent: every message goes to every connected tab, and
+        most of the scene (table, objects at rest, the arm while it holds) is still."""
         poses = {b: (data.xpos[b].copy(), data.xquat[b].copy()) for b in self._frames}
+        moved = {b: p for b, p in poses.items() if b not in self._sent
+                 or not (np.allclose(p[0], self._sent[b][0], atol=MOVE_EPS)
+                         and np.allclose(p[1], self._sent[b][1], atol=MOVE_EPS))}
+        if not moved:
+            return
         with self.server.atomic():
-            for body, frame in self._frames.items():
-                pos, quat = poses[body]
+            for body, (pos, quat) in moved.items():
+                frame = self._frames[body]
                 frame.position = pos
                 frame.wxyz = quat
+        self._sent.update(moved)
 
     def remove(self) -> None:
         for frame in self._frames.values():
