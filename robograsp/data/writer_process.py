@@ -117,13 +117,15 @@ class WriterProcess:
         theirs.close()  # only the child holds its end: its exit is our EOF
         self._proc, self._conn, self._ready = proc, ours, False
 
-    def _reap(self) -> None:
+    def _reap(self, grace: float = 2.0) -> None:
+        """Close our end (a healthy child exits on EOF), wait `grace` s, then kill."""
         if self._conn is not None:
             self._conn.close()
         if self._proc is not None:
+            self._proc.join(timeout=grace)
             if self._proc.is_alive():
                 self._proc.kill()
-            self._proc.join(timeout=5.0)
+                self._proc.join(timeout=5.0)
         self._proc = self._conn = None
 
     @property
@@ -152,8 +154,10 @@ class WriterProcess:
                 self._conn.send((op, args))
                 result = _unpack(self._recv(REPLY_TIMEOUT_S))
             except (EOFError, OSError, TimeoutError) as exc:
+                if self._proc is not None and not isinstance(exc, TimeoutError):
+                    self._proc.join(timeout=0.5)  # a closed pipe: the exit code is coming
                 code = self._proc.exitcode if self._proc is not None else None
-                self._reap()
+                self._reap(grace=0.0)  # dead, or hung: no waiting
                 raise WriterProcessError(
                     errno.EIO, f"the episode writer process died (exit code {code}) during "
                     f"{op}" if code is not None else
