@@ -88,9 +88,13 @@ class ControlPanel:
                 "press Take control first.", color="yellow", auto_close_seconds=5.0)
         return False
 
-    def gated(self, action: Callable[[], object]) -> Callable[[Any], None]:
-        """A GUI callback that runs `action` only for the operator."""
+    def gated(self, action: Callable[[], object],
+              refused: Callable[[], object] | None = None) -> Callable[[Any], None]:
+        """A GUI callback that runs `action` only for the operator; for anyone else it runs
+        `refused` (e.g. put a shared dropdown back to what is in force)."""
         def callback(event: Any) -> None:
             if self.allows(event):
                 action()
+            elif refused is not None:
+                refused()
         return callback

@@ -2,14 +2,15 @@
 
 A single update thread refreshes the 3D twin at `SCENE_HZ`, the camera feeds at up to
 `FEED_HZ` (recording keeps the cameras' full rate; every feed update is encoded and sent to
-every tab, so previews need not match it), and the status text at `STATUS_HZ`. GUI callbacks only call into the
-app; they never touch the robot or the disk themselves.
+every tab, so previews need not match it), and the status text at `STATUS_HZ`. GUI
+callbacks only call into the app; they never touch the robot or the disk themselves.
 """
 
 from __future__ import annotations
 
 import threading
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import viser
@@ -47,7 +48,7 @@ class Dashboard:
         self._twin = app.robot.twin
         self.view = TwinSceneView(self.server, self._twin.model)
         self._dragging = False
-        self._syncing_gripper = False  # the slider is being set from here, not by a user
+        self._reverting = False  # a shared input is being put back from here, not by a user
         # Before the GUI: a tab that connects gets its Control folder first.
         self.control = ControlPanel(self.server, app.seat)
         self._build_gui()
@@ -62,7 +63,7 @@ class Dashboard:
     def _build_gui(self) -> None:
         gui, app = self.server.gui, self.app
         twin = app.robot.twin
-        gated = self.control.gated  # motion input: the operator's only (see control_panel)
+        gated = self._gated  # motion input: the operator's only (see control_panel)
         self.gizmo = self.server.scene.add_transform_controls(
             "/target", scale=0.12, disable_rotations=True,
             position=tuple(app.loop.safety.commanded.pos))
@@ -79,15 +80,18 @@ class Dashboard:
             self.target_dd = gui.add_dropdown("Target", list(twin.task.target_names),
                                               initial_value=twin.target)
             reset = gui.add_button("Reset scene", icon="refresh")
-            self.task_dd.on_update(gated(self._on_task))
+            self.task_dd.on_update(gated(self._on_task, self._revert_task))
             self.target_dd.on_update(gated(lambda: self._guard(
-                lambda: app.reset_scene(self.task_dd.value, self.target_dd.value))))
+                lambda: app.reset_scene(self.task_dd.value, self.target_dd.value)),
+                self._revert_task))
             reset.on_click(gated(lambda: self._guard(app.reset_scene)))
         with gui.add_folder("Teleop"):
             self.status_md = gui.add_markdown("starting…")
             self.gripper = gui.add_slider("Gripper", min=0.0, max=1.0, step=0.01,
                                           initial_value=0.0)
-            self.gripper.on_update(self._on_gripper)
+            self.gripper.on_update(gated(
+                lambda: app.loop.set_gripper(self.gripper.value),
+                lambda: self._revert(self.gripper, round(float(app.loop.gripper), 2))))
             calibrate = gui.add_button("Calibrate headset (face forward)")
             calibrate.on_click(gated(lambda: self._note(
                 "headset calibrated" if app.loop.calibrate_from_head()
@@ -123,17 +127,28 @@ class Dashboard:
         self._dragging = event.phase != "end"
         self.app.loop.set_gizmo_target(np.array(self.gizmo.position))
 
-    def _on_gripper(self, event: viser.GuiEvent) -> None:
-        if self._syncing_gripper:
-            return
-        if self.control.allows(event):
-            self.app.loop.set_gripper(self.gripper.value)
-            return
-        self._syncing_gripper = True  # a watcher moved the shared slider: put it back
+    def _gated(self, action: Callable[[], object],
+               refused: Callable[[], object] | None = None) -> Callable[[Any], None]:
+        """control.gated, ignoring the update events our own reverts raise."""
+        inner = self.control.gated(action, refused)
+
+        def callback(event: Any) -> None:
+            if not self._reverting:
+                inner(event)
+        return callback
+
+    def _revert(self, handle: Any, value: object) -> None:
+        """A watcher changed a shared input: put it back (viser shares GUI state)."""
+        self._reverting = True
         try:
-            self.gripper.value = round(float(self.app.loop.gripper), 2)
+            handle.value = value
         finally:
-            self._syncing_gripper = False
+            self._reverting = False
+
+    def _revert_task(self) -> None:
+        twin = self.app.robot.twin
+        self._revert(self.task_dd, twin.task.name)
+        self._revert(self.target_dd, twin.target)
 
     def _note(self, text: str) -> None:
         self.app.message = text

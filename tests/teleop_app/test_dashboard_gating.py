@@ -1,0 +1,58 @@
+"""The dashboard's motion inputs obey the operator seat: a watcher tab's change to a shared
+input (viser shares GUI state between tabs) is put back and never reaches the robot; the
+operator's goes through. Real viser server, real app on the twin; the events are the ones
+viser would raise for the two tabs."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import viser
+
+from teleop_app.app import TeleopApp
+from teleop_app.config import AppConfig
+from teleop_app.teleop.operator import Client
+from tests.teleop_app.conftest import free_port
+
+
+def _user_sets(handle: object, value: object, client_id: int) -> None:
+    """What viser does when a tab moves an input: store the value, call the callbacks."""
+    impl = handle._impl  # type: ignore[attr-defined]  # noqa: SLF001
+    impl.value = value
+    for cb in list(impl.update_cb):
+        cb(viser.GuiEvent(client=None, client_id=client_id, target=handle))
+
+
+@pytest.fixture
+def dashboard_app(tmp_path: Path) -> Iterator[TeleopApp]:
+    app = TeleopApp(AppConfig(task="pick_big", xr_http=True, port=free_port(),
+                              xr_port=free_port(), out=tmp_path / "rec",
+                              cert_dir=tmp_path / "certs"))
+    app.start()
+    yield app
+    app.stop()
+
+
+def test_a_watcher_tab_cannot_move_the_gripper_or_change_the_task(
+        dashboard_app: TeleopApp) -> None:
+    app, dash = dashboard_app, dashboard_app.dashboard
+    app.seat.connect(Client("dashboard-1", "dashboard 1"))
+    app.seat.connect(Client("dashboard-2", "dashboard 2"))
+    assert app.seat.allows("dashboard-1")  # tab 1 drives
+    task, target = app.robot.twin.task.name, app.robot.twin.target
+
+    _user_sets(dash.gripper, 0.8, client_id=2)  # the watcher drags the shared slider
+    assert dash.gripper.value == pytest.approx(app.loop.gripper) and app.loop.gripper == 0.0
+    _user_sets(dash.task_dd, "pick_cup", client_id=2)
+    assert dash.task_dd.value == task and app.robot.twin.task.name == task
+    assert dash.target_dd.value == target
+    assert app.seat.ignored == 2
+
+    _user_sets(dash.gripper, 0.6, client_id=1)  # the operator's slider goes through
+    with app.loop._lock:  # noqa: SLF001 - reading the pending dashboard gripper
+        assert app.loop._gizmo_gripper == pytest.approx(0.6)  # noqa: SLF001
+    app.seat.take("dashboard-2")
+    _user_sets(dash.task_dd, "pick_cup", client_id=2)  # now tab 2 is the operator
+    assert app.robot.twin.task.name == "pick_cup"
