@@ -4,6 +4,7 @@ checks its episodes, and writes its figures (the 30-minute run is not in `make t
 from __future__ import annotations
 
 import json
+import threading
 from pathlib import Path
 
 import pytest
@@ -16,9 +17,17 @@ pytestmark = pytest.mark.slow
 def test_a_short_soak_records_every_episode_and_reports(tmp_path: Path,
                                                         tiny_detector: Path) -> None:
     out = tmp_path / "soak"
-    code = soak.main(["--minutes", "0.5", "--episode-seconds", "8", "--sample-seconds", "2",
-                      "--warmup-seconds", "6", "--detector", str(tiny_detector),
-                      "--task", "pick_goods", "--out", str(out)])
+    argv = ["--minutes", "0.5", "--episode-seconds", "8", "--sample-seconds", "2",
+            "--warmup-seconds", "6", "--detector", str(tiny_detector), "--task", "pick_goods",
+            "--out", str(out)]
+    # On its own thread, as `make soak` runs it: the browser tests' Playwright fixture keeps
+    # an event loop running on this one, where asyncio.run refuses.
+    codes: list[int] = []
+    runner = threading.Thread(target=lambda: codes.append(soak.main(argv)))
+    runner.start()
+    runner.join()
+    assert codes, "the soak raised (see the output above)"
+    code = codes[0]
     result = json.loads((out / "soak.json").read_text())
     summary = result["summary"]
     assert code == 0, summary["failures"]
