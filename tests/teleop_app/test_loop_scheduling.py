@@ -1,0 +1,41 @@
+"""The control loop asks for SCHED_FIFO and says what it got; bad priorities are refused."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import pytest
+
+from robograsp.errors import ConfigError
+from teleop_app.app import TeleopApp
+from teleop_app.control.loop import LoopConfig, set_realtime
+
+
+def test_out_of_range_priorities_are_refused_naming_the_option() -> None:
+    for bad in (-1, 100):
+        with pytest.raises(ConfigError, match="--loop-priority"):
+            LoopConfig(realtime_priority=bad)
+
+
+def test_set_realtime_reports_what_the_thread_runs_under() -> None:
+    assert set_realtime(0) == "normal"
+    box: list[str] = []
+    # On a thread of its own: the policy sticks to the thread that asked for it.
+    worker = threading.Thread(target=lambda: box.append(set_realtime(5)))
+    worker.start()
+    worker.join()
+    got = box[0]
+    if got == "SCHED_FIFO 5":
+        assert os.sched_getscheduler(0) != os.SCHED_FIFO  # this thread is untouched
+    else:
+        assert got.startswith("normal (SCHED_FIFO 5 refused") and "CAP_SYS_NICE" in got
+
+
+def test_the_app_status_says_how_the_loop_is_scheduled(app: TeleopApp) -> None:
+    deadline = time.monotonic() + 5.0
+    while app.status()["loop_scheduling"] == "not started" and time.monotonic() < deadline:
+        time.sleep(0.01)  # the loop thread sets it as it starts
+    s = app.status()["loop_scheduling"]
+    assert s == "SCHED_FIFO 10" or s.startswith("normal (SCHED_FIFO 10 refused"), s
