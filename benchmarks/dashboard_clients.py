@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import math
 import os
 import tempfile
 import threading
@@ -26,19 +25,11 @@ import numpy as np
 
 from benchmarks.common import machine_info
 from tests.reliability.apps import AppProcess
+from tests.reliability.soak import circle_frame
 
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
                  "--enable-unsafe-swiftshader", "--disable-background-networking"]
 CLIENTS = (0, 1, 5)
-
-
-def _frame(seq: int, t: float) -> str:
-    a = 2 * math.pi * t / 8.0
-    return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": t,
-                       "head": {"p": [0, 1.6, 0], "q": [0, 0, 0, 1]},
-                       "controllers": {"right": {
-                           "p": [0.05 * math.cos(a), 1.2 + 0.05 * math.sin(a), -0.3],
-                           "q": [0, 0, 0, 1], "buttons": [0, 1, 0, 0, 0, 0]}}})
 
 
 class Headset(threading.Thread):
@@ -56,7 +47,7 @@ class Headset(threading.Thread):
         async with aiohttp.ClientSession() as s, s.ws_connect(f"{self.base}/ws") as ws:
             start, k = time.monotonic(), 0
             while not self.stopping.is_set():
-                await ws.send_str(_frame(k, time.monotonic() - start))
+                await ws.send_str(circle_frame(k, time.monotonic() - start))
                 k += 1
                 await asyncio.sleep(max(0.0, start + k / 120.0 - time.monotonic()))
 

@@ -38,7 +38,7 @@ class TwinSceneView:
         self.server = server
         self.model = model
         self._frames: dict[int, viser.FrameHandle] = {}
-        self._sent: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # last pose sent per body
+        self._sent: np.ndarray | None = None  # (bodies, 7) poses last sent, _frames order
         self._draw()
 
     def _draw(self) -> None:
@@ -69,24 +69,28 @@ class TwinSceneView:
 
         Only bodies that moved are sent: every message goes to every connected tab, and
         most of the scene (table, objects at rest, the arm while it holds) is still."""
-        poses = {b: (data.xpos[b].copy(), data.xquat[b].copy()) for b in self._frames}
-        moved = {b: p for b, p in poses.items() if b not in self._sent
-                 or not (np.allclose(p[0], self._sent[b][0], atol=MOVE_EPS)
-                         and np.allclose(p[1], self._sent[b][1], atol=MOVE_EPS))}
-        if not moved:
+        bodies = list(self._frames)
+        poses = np.hstack([data.xpos[bodies], data.xquat[bodies]])  # one copy, vectorised
+        moved = (np.ones(len(bodies), bool) if self._sent is None
+                 else np.abs(poses - self._sent).max(axis=1) > MOVE_EPS)
+        if not moved.any():
             return
         with self.server.atomic():
-            for body, (pos, quat) in moved.items():
-                frame = self._frames[body]
-                frame.position = pos
-                frame.wxyz = quat
-        self._sent.update(moved)
+            for k in np.flatnonzero(moved):
+                frame = self._frames[bodies[k]]
+                frame.position = poses[k, :3]
+                frame.wxyz = poses[k, 3:]
+        if self._sent is None:
+            self._sent = poses
+        else:  # only what was sent: a slow drift below MOVE_EPS a frame still adds up
+            self._sent[moved] = poses[moved]
 
     def remove(self) -> None:
         for frame in self._frames.values():
             frame.remove()
         self.server.scene.add_frame(ROOT, show_axes=False).remove()
         self._frames.clear()
+        self._sent = None
 
 
 def add_workspace_box(server: viser.ViserServer, lo: tuple[float, float, float],

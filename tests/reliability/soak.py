@@ -90,8 +90,9 @@ def build_detector(work: Path, task: str) -> Path:
                                               imgsz=320, batch=8), verbose=False).weights
 
 
-def _frame(seq: int, t: float) -> str:
-    a = 2 * math.pi * t / 8.0  # one 10 cm circle every 8 s
+def circle_frame(seq: int, t: float) -> str:
+    """An XR frame with the clutch held, the hand on a 10 cm circle every 8 s at time t."""
+    a = 2 * math.pi * t / 8.0
     pos = [0.05 * math.cos(a), 1.2 + 0.05 * math.sin(a), -0.3]
     return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": t,
                        "head": {"p": [0, 1.6, 0], "q": [0, 0, 0, 1]},
@@ -130,7 +131,7 @@ class Soak:
         start = time.monotonic()
         while self._left > 0:
             now = time.monotonic()
-            await ws.send_str(_frame(self.sent, now - start))
+            await ws.send_str(circle_frame(self.sent, now - start))
             self.sent += 1
             delay = start + self.sent * period - time.monotonic()
             if delay < -period:
