@@ -3,9 +3,14 @@
 After a failed write (a full disk, a file-size limit, an I/O error) HDF5 2.0 / h5py 3.16 is
 not safe to use in the same process: tearing down the broken file can segfault. The app moves
 a physical arm, so its process must outlive any disk. `WriterProcess` runs the ordinary
-`EpisodeWriter` in a spawned child and `RemoteEpisodeWriter` mirrors its interface; a child
+`EpisodeWriter` in a child process and `RemoteEpisodeWriter` mirrors its interface; a child
 that crashes only costs the episode it was writing (its partial file is deleted), and the
 next episode starts a fresh child.
+
+The child is `python -m robograsp.data.writer_process FD`, talking over a socket pair, not a
+`multiprocessing` process: spawn re-runs the parent's main module in the child, and a
+user's script that starts the app at top level (no `__main__` guard, or a script read from
+stdin) would start a second app there.
 
 The child ignores SIGINT (a Ctrl-C in the app's terminal reaches the whole process group; the
 app decides what happens to the episode) and exits when the app's end of the pipe closes,
@@ -16,8 +21,10 @@ to quarantine.
 from __future__ import annotations
 
 import errno
-import multiprocessing as mp
 import signal
+import socket
+import subprocess
+import sys
 import threading
 from collections.abc import Mapping
 from multiprocessing.connection import Connection
@@ -90,13 +97,18 @@ def _unpack(reply: tuple[Any, ...]) -> Any:
     return RoboGraspError(message)
 
 
+def _died(when: str, code: int | None) -> WriterProcessError:
+    how = f" (exit code {code})" if code is not None else ""
+    return WriterProcessError(errno.EIO, f"the episode writer process died{how} {when}")
+
+
 class WriterProcess:
-    """One long-lived writer child per recorder (spawned, never forked: the app is full of
-    threads); `open()` starts an episode in it, respawning the child if the last one died."""
+    """One long-lived writer child per recorder (a fresh interpreter, never forked: the app
+    is full of threads); `open()` starts an episode in it, respawning the child if the last
+    one died."""
 
     def __init__(self) -> None:
-        self._ctx = mp.get_context("spawn")
-        self._proc: Any = None
+        self._proc: subprocess.Popen[bytes] | None = None
         self._conn: Connection | None = None
         self._lock = threading.Lock()
         self._ready = False
@@ -107,25 +119,35 @@ class WriterProcess:
             self._ensure_started()
 
     def _ensure_started(self) -> None:
-        if self._proc is not None and self._proc.is_alive():
+        if self._alive():
             return
         self._reap()
-        ours, theirs = self._ctx.Pipe()
-        proc = self._ctx.Process(target=_serve, args=(theirs,), name="episode-writer",
-                                 daemon=True)
-        proc.start()
-        theirs.close()  # only the child holds its end: its exit is our EOF
-        self._proc, self._conn, self._ready = proc, ours, False
+        ours, theirs = socket.socketpair()
+        with theirs:  # only the child keeps its end open: its exit is our EOF
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "robograsp.data.writer_process", str(theirs.fileno())],
+                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
+        self._proc, self._conn, self._ready = proc, Connection(ours.detach()), False
+
+    def _alive(self) -> bool:
+        return self._proc is not None and self._proc.poll() is None
+
+    def _wait(self, timeout: float) -> None:
+        assert self._proc is not None
+        try:
+            self._proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            pass
 
     def _reap(self, grace: float = 2.0) -> None:
         """Close our end (a healthy child exits on EOF), wait `grace` s, then kill."""
         if self._conn is not None:
             self._conn.close()
         if self._proc is not None:
-            self._proc.join(timeout=grace)
-            if self._proc.is_alive():
+            self._wait(grace)
+            if self._alive():
                 self._proc.kill()
-                self._proc.join(timeout=5.0)
+                self._wait(5.0)
         self._proc = self._conn = None
 
     @property
@@ -141,11 +163,9 @@ class WriterProcess:
         with self._lock:
             if pid is None:
                 self._ensure_started()
-            elif pid != self.pid or not self._proc.is_alive():
-                code = self._proc.exitcode if pid == self.pid else None
-                how = f" (exit code {code})" if code is not None else ""
-                raise WriterProcessError(
-                    errno.EIO, f"the episode writer process died{how} before {op}")
+            elif pid != self.pid or not self._alive():
+                raise _died(f"before {op}", self._proc.returncode
+                            if self._proc is not None and pid == self.pid else None)
             assert self._conn is not None
             try:
                 if not self._ready:
@@ -155,14 +175,14 @@ class WriterProcess:
                 result = _unpack(self._recv(REPLY_TIMEOUT_S))
             except (EOFError, OSError, TimeoutError) as exc:
                 if self._proc is not None and not isinstance(exc, TimeoutError):
-                    self._proc.join(timeout=0.5)  # a closed pipe: the exit code is coming
-                code = self._proc.exitcode if self._proc is not None else None
+                    self._wait(0.5)  # a closed pipe: the exit code is coming
+                code = self._proc.poll() if self._proc is not None else None
                 self._reap(grace=0.0)  # dead, or hung: no waiting
-                raise WriterProcessError(
-                    errno.EIO, f"the episode writer process died (exit code {code}) during "
-                    f"{op}" if code is not None else
-                    f"the episode writer process stopped answering during {op} ({exc})"
-                ) from exc
+                if code is None:
+                    raise WriterProcessError(
+                        errno.EIO, f"the episode writer process stopped answering during "
+                        f"{op} ({exc})") from exc
+                raise _died(f"during {op}", code) from exc
         if isinstance(result, BaseException):
             raise result
         return result
@@ -228,3 +248,7 @@ class RemoteEpisodeWriter:
             pass  # HDF5 crashed while closing the broken file; the child is gone
         finally:
             self._path.unlink(missing_ok=True)
+
+
+if __name__ == "__main__":  # the child: python -m robograsp.data.writer_process FD
+    _serve(Connection(int(sys.argv[1])))
