@@ -114,11 +114,11 @@ class TeleopApp:
         if not cfg.xr_http:
             ssl_context = make_ssl_context(*ensure_certificate(cfg.cert_dir, cfg.host))
         self.pose_out = PosePublisher(self.bus, bus.keys) if self.bus is not None else None
-        self.pose_in = (PoseSubscriber(self.bus, bus.keys, self.xr)
+        # One operator at a time over headsets, keyboard pages, dashboard tabs and the bus.
+        self.seat = OperatorSeat()
+        self.pose_in = (PoseSubscriber(self.bus, bus.keys, self.xr, self.seat)
                         if self.bus is not None and cfg.pose_from_bus else None)
         self.jobs = JobManager(cfg.jobs_folder, cfg.max_jobs)
-        # One operator at a time over headsets, keyboard pages and dashboard tabs.
-        self.seat = OperatorSeat()
         self.xr_server = XRServer(cfg.host, cfg.xr_port, self.policy, self.xr, self.status,
                                   ssl_context, on_key=self._on_key, on_pose=self.pose_out,
                                   routes=(JobsAPI(self.jobs).register,), seat=self.seat)
@@ -328,6 +328,8 @@ class TeleopApp:
             "latency_ms_p50": round(loop.latency_ms_p50, 3),
             "latency_ms_p99": round(loop.latency_ms_p99, 3),
             "loop_jitter_ms_p99": round(loop.jitter_ms_p99, 3),
+            "loop_tick_ms_p99": round(loop.tick_ms_p99, 3),
+            "loop_skipped_slots": loop.skipped_slots,
             "loop_scheduling": self.loop.scheduling,
             "recording": rec.recording,
             "frames": rec.frames,

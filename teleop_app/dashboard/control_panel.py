@@ -1,7 +1,8 @@
 """The dashboard side of the operator seat (teleop_app/teleop/operator.py).
 
 Each browser tab is its own client with its own "Control" folder (viser per-client GUI):
-who controls the robot, and a "Take control" button. The dashboard's motion callbacks go
+who controls the robot, a "Take control" button and a "Release control" button (the seat
+is free again, e.g. for the headset on the bus, whose operator cannot click here). The dashboard's motion callbacks go
 through `allows(event)`: a watcher's drag or click is undone and answered with a
 notification instead of moving anything. A tab that loses the seat gets a notification
 naming who took it.
@@ -25,7 +26,7 @@ def client_key(viser_client_id: int) -> str:
 class ControlPanel:
     def __init__(self, server: viser.ViserServer, seat: OperatorSeat) -> None:
         self.server, self.seat = server, seat
-        self._tabs: dict[str, tuple[viser.ClientHandle, Any, Any]] = {}
+        self._tabs: dict[str, tuple[viser.ClientHandle, Any, Any, Any]] = {}
         self._lock = threading.Lock()
         server.on_client_connect(self._connect)
         server.on_client_disconnect(self._disconnect)
@@ -41,9 +42,12 @@ class ControlPanel:
         with client.gui.add_folder("Control", order=-1.0):
             md = client.gui.add_markdown(self._text(key))
             take = client.gui.add_button("Take control", icon="steering-wheel")
+            release = client.gui.add_button("Release control", icon="hand-stop",
+                                            disabled=True)
         take.on_click(lambda _: self.take(key))
+        release.on_click(lambda _: self.release(key))
         with self._lock:
-            self._tabs[key] = (client, md, take)
+            self._tabs[key] = (client, md, take, release)
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         key = client_key(client.client_id)
@@ -53,6 +57,10 @@ class ControlPanel:
 
     def take(self, key: str) -> None:
         self.seat.take(key)
+        self.update()
+
+    def release(self, key: str) -> None:
+        self.seat.release(key)
         self.update()
 
     def _text(self, key: str) -> str:
@@ -68,11 +76,12 @@ class ControlPanel:
         """Refresh every tab's line and button (the dashboard's status thread, ~5 Hz)."""
         with self._lock:
             tabs = list(self._tabs.items())
-        for key, (_, md, take) in tabs:
+        for key, (_, md, take, release) in tabs:
             text = self._text(key)
             if md.content != text:
                 md.content = text
-            take.disabled = self.seat.is_operator(key)
+            mine = self.seat.is_operator(key)
+            take.disabled, release.disabled = mine, not mine
 
     def allows(self, event: viser.GuiEvent | viser.TransformControlsEvent) -> bool:
         """May this dashboard event move the robot? Events the app raises itself (a value

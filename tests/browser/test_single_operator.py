@@ -1,6 +1,7 @@
 """One operator at a time, in Chromium: a keyboard page drives, a dashboard tab watches,
 takes control with its button (the keyboard page is told, its keys stop moving the arm),
-and the keyboard page takes it back (the dashboard tab is told)."""
+and the keyboard page takes it back (the dashboard tab is told). A tab that releases the
+seat leaves it free: the next key claims it without a take-over."""
 
 from __future__ import annotations
 
@@ -52,7 +53,19 @@ def test_dashboard_takes_control_from_the_keyboard_page_and_back(teleop_app: Any
         dash.get_by_text("took control of the robot").first.wait_for(timeout=5_000)
         keys.get_by_text("You control the robot.").wait_for(timeout=5_000)
         keys.keyboard.press("w")
-        app.wait_for(lambda s: s["ee_pos"][0] - held[0] > 0.007, timeout=5.0,
-                     what="the keyboard page to drive again after taking control back")
+        s = app.wait_for(lambda s: s["ee_pos"][0] - held[0] > 0.007, timeout=5.0,
+                         what="the keyboard page to drive again after taking control back")
+
+        dash.get_by_role("button", name="Take control").click()
+        app.wait_for(lambda s: (s["control"]["operator"] or "").startswith("dashboard"),
+                     timeout=5.0, what="the dashboard tab to take the seat again")
+        dash.get_by_role("button", name="Release control").click()
+        dash.get_by_text("Nobody controls the robot").wait_for(timeout=5_000)
+        assert app.status()["control"]["operator"] is None
+        held = np.array(app.status()["ee_pos"])
+        keys.keyboard.press("w")
+        app.wait_for(lambda s: s["ee_pos"][0] - held[0] > 0.007
+                     and (s["control"]["operator"] or "").startswith("keyboard"),
+                     timeout=5.0, what="a key to claim the released seat and move the arm")
     finally:
         context.close()

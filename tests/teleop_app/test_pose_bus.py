@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import time
 import uuid
+from collections.abc import Callable
 
 from robograsp.bus.protocol import Keys
 from robograsp.bus.session import BusConfig, open_session
+from teleop_app.teleop.operator import Client, OperatorSeat
 from teleop_app.teleop.pose_bus import PosePublisher, PoseSubscriber
 from teleop_app.teleop.xr_input import XRInput
 from tests.teleop_app.conftest import free_port
@@ -40,3 +42,47 @@ def test_pose_stream_crosses_the_bus_validated() -> None:
     finally:
         controller.close()
         bridge.close()
+
+
+def test_bus_poses_drive_only_while_the_bus_holds_the_operator_seat() -> None:
+    """The remote headset is one client of this app's seat: it claims a free seat, loses it
+    to an explicit take-over here (its frames then never reach the arm's input), and drives
+    again once the local operator releases the seat."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    prefix = f"test-{uuid.uuid4().hex[:12]}"
+    remote_app = open_session(BusConfig(prefix, listen=(endpoint,)))
+    here = open_session(BusConfig.node(prefix, connect=(endpoint,)))
+    seat = OperatorSeat()
+    xr = XRInput()
+    sub = PoseSubscriber(here, Keys(prefix), xr, seat)
+    pub = PosePublisher(remote_app, Keys(prefix))
+    seq = iter(range(10_000))
+
+    def send_until(cond: Callable[[], bool]) -> None:
+        deadline = time.monotonic() + 5.0
+        while not cond():
+            assert time.monotonic() < deadline, (xr.frames, sub.ignored, seat.view())
+            pub(xr_frame(next(seq), [0.1, 1.2, -0.3], squeeze=1.0))
+            time.sleep(0.02)
+
+    try:
+        time.sleep(0.5)  # let the subscriber's declaration reach the publisher
+        send_until(lambda: xr.frames > 0)
+        assert seat.operator is not None and seat.operator.label == "headset via the bus"
+        assert xr.latest().source == "bus-pose"
+
+        seat.connect(Client("dashboard-1", "dashboard 1"))
+        assert seat.take("dashboard-1") == "headset via the bus"
+        time.sleep(0.2)  # frames in flight before the take-over may still land
+        frames = xr.frames
+        send_until(lambda: sub.ignored >= 10)
+        assert xr.frames == frames, "a watcher's bus frames reached the arm's input"
+
+        seat.release("dashboard-1")
+        send_until(lambda: xr.frames > frames)
+        assert seat.operator is not None and seat.operator.id == "bus-pose"
+    finally:
+        sub.close(), pub.close()
+        here.close()
+        remote_app.close()
+    assert seat.view()["clients"] == 1  # closing the subscriber left only the dashboard
