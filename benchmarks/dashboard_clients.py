@@ -61,17 +61,23 @@ def _cpu_seconds(pid: int) -> float:
 def _sample(app: AppProcess, seconds: float) -> dict[str, float]:
     rows = []
     cpu0, t0 = _cpu_seconds(app.pid), time.monotonic()
+    skipped0 = app.status()["loop_skipped_slots"]
     for _ in range(int(seconds)):
         time.sleep(1.0)
         s = app.status()
         rows.append((s["loop_hz"], s["loop_jitter_ms_p99"], s["latency_ms_p99"],
-                     s["pose_hz"]))
+                     s["pose_hz"], s["loop_tick_ms_p99"]))
     arr = np.array(rows)
-    app_cpu = (_cpu_seconds(app.pid) - cpu0) / (time.monotonic() - t0)
-    return {"app_cpu_percent": 100.0 * app_cpu,"loop_hz_median": float(np.median(arr[:, 0])), "loop_hz_min": float(arr[:, 0].min()),
+    elapsed = time.monotonic() - t0
+    app_cpu = (_cpu_seconds(app.pid) - cpu0) / elapsed
+    return {"app_cpu_percent": 100.0 * app_cpu,
+            "loop_hz_median": float(np.median(arr[:, 0])),
+            "loop_hz_min": float(arr[:, 0].min()),
             "jitter_ms_p99_median": float(np.median(arr[:, 1])),
             "latency_ms_p99_median": float(np.median(arr[:, 2])),
-            "pose_hz_median": float(np.median(arr[:, 3]))}
+            "pose_hz_median": float(np.median(arr[:, 3])),
+            "tick_ms_p99_median": float(np.median(arr[:, 4])),
+            "skipped_slots_per_s": (s["loop_skipped_slots"] - skipped0) / elapsed}
 
 
 def _browser_executable(nice: int, tmp: Path) -> str:
@@ -123,13 +129,15 @@ def run(seconds: float, nice: int = 0, loop_priority: int = 10) -> dict[str, Any
 
 def markdown(results: dict[str, Any]) -> str:
     lines = ["| dashboard tabs | app CPU (of one core) | loop rate median (min) | "
-             "tick lateness p99 | pose → command p99 | pose rate |",
-             "|---:|---:|---:|---:|---:|---:|"]
+             "tick lateness p99 | tick work p99 | skipped slots | pose → command p99 | "
+             "pose rate |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for n, r in results.items():
         if not isinstance(r, dict):
             continue
         lines.append(f"| {n} | {r['app_cpu_percent']:.0f} % | {r['loop_hz_median']:.0f} Hz "
                      f"({r['loop_hz_min']:.0f}) | {r['jitter_ms_p99_median']:.2f} ms | "
+                     f"{r['tick_ms_p99_median']:.2f} ms | {r['skipped_slots_per_s']:.1f}/s | "
                      f"{r['latency_ms_p99_median']:.2f} ms | {r['pose_hz_median']:.0f} Hz |")
     return "\n".join(lines)
 

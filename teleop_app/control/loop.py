@@ -89,6 +89,8 @@ class LoopStatus:
     latency_ms_p99: float
     rejected_jumps: int
     jitter_ms_p99: float  # how late ticks started, over the last 2000 or fewer [ms]
+    tick_ms_p99: float  # how long a tick's work took, same window [ms]
+    skipped_slots: int  # ticks given up since start because the loop was > 1 period behind
 
 
 class ControlLoop:
@@ -124,6 +126,8 @@ class ControlLoop:
         self.scheduling = "not started"
         self.ik_error = 0.0
         self.jitter_ms: list[float] = []
+        self.tick_ms: list[float] = []
+        self._schedule: FixedRate | None = None
 
     # --- inputs from the dashboard ------------------------------------------------------
     def set_gizmo_target(self, position: FloatArray) -> None:
@@ -185,15 +189,18 @@ class ControlLoop:
         self.scheduling = set_realtime(self.config.realtime_priority)
         # A real-time thread that fell behind must still yield: never a busy core.
         min_sleep = MIN_SLEEP_S if self.scheduling.startswith("SCHED_FIFO") else 0.0
-        rate = FixedRate(self.config.rate_hz, min_sleep=min_sleep)
+        rate = self._schedule = FixedRate(self.config.rate_hz, min_sleep=min_sleep)
         while self._running.is_set():
+            start = time.monotonic()
             self.jitter_ms.append(rate.lateness() * 1000.0)
-            if len(self.jitter_ms) > 2000:
-                del self.jitter_ms[:1000]
             try:
                 self.tick(rate.period)
             except RoboGraspError:
                 self.safety.hold("error")
+            self.tick_ms.append((time.monotonic() - start) * 1000.0)
+            if len(self.jitter_ms) > 2000:
+                del self.jitter_ms[:1000]
+                del self.tick_ms[:1000]
             rate.sleep()
 
     # --- one tick -----------------------------------------------------------------------
@@ -309,4 +316,6 @@ class ControlLoop:
                 rejected_jumps=self.safety.stats.rejected_jumps,
                 jitter_ms_p99=float(np.percentile(self.jitter_ms, 99)) if self.jitter_ms
                 else 0.0,
+                tick_ms_p99=float(np.percentile(self.tick_ms, 99)) if self.tick_ms else 0.0,
+                skipped_slots=self._schedule.skipped if self._schedule is not None else 0,
             )
