@@ -16,7 +16,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     cfg = EvalConfig(checkpoint=args.checkpoint, task=args.task, episodes=args.episodes,
                      target=args.target, detector=args.detector, seed=args.seed,
                      video_dir=args.video, max_seconds=args.max_seconds, device=args.device,
-                     inference_steps=args.inference_steps)
+                     inference_steps=args.inference_steps, action_steps=args.action_steps)
     result = evaluate(cfg, progress=None if not args.json else False)
     if args.out is not None:
         dump_json(result, args.out)
@@ -57,6 +57,9 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--device", default="cpu")
     e.add_argument("--inference-steps", type=int, default=None,
                    help="DDIM steps per action chunk (default: the checkpoint's)")
+    e.add_argument("--action-steps", type=int, default=None,
+                   help="actions executed per predicted chunk before replanning (default: "
+                   "the checkpoint's n_action_steps)")
     e.add_argument("--out", type=Path, default=None, help="also write the JSON report here")
     e.add_argument("--json", action="store_true", help="print a final JSON line")
     e.set_defaults(handler=_cmd_eval)

@@ -47,6 +47,7 @@ class EvalConfig:
     robot: str = "rg6"
     device: str = "cpu"
     inference_steps: int | None = None  # DDIM steps at act() (default: the checkpoint's)
+    action_steps: int | None = None  # actions executed per chunk (default: the checkpoint's)
     scene: SceneConfig = field(default_factory=SceneConfig)
 
     def __post_init__(self) -> None:
@@ -126,7 +127,8 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
              ) -> EvalResult:
     t0 = time.perf_counter()
     policy = policy or Policy.load(cfg.checkpoint, device=cfg.device,
-                                   num_inference_steps=cfg.inference_steps)
+                                   num_inference_steps=cfg.inference_steps,
+                                   action_steps=cfg.action_steps)
     if tuple(policy.action_layout) != ACTION_LAYOUT:
         raise ConfigError(f"{cfg.checkpoint}: action layout {policy.action_layout}; the twin "
                           f"evaluates {list(ACTION_LAYOUT)}")

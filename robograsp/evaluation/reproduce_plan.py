@@ -60,8 +60,9 @@ class ReproducePreset:
 PRESETS: dict[str, ReproducePreset] = {
     # CI: every stage runs, on a handful of episodes; the numbers mean nothing.
     "quick": ReproducePreset("quick", 0.005, "quick", 20, 24, 1, 96, 1, 1.5, 2, eval_cap=1),
-    # Two CPU cores in about two hours (see docs/results/).
-    "cpu": ReproducePreset("cpu", 0.1, "cpu", None, 400, None, None, 2, 15.0, 2, eval_min=8),
+    # Two CPU cores in under two hours (see docs/results/). 1500 policy steps, not the
+    # train preset's 1000: the loss still fell at 1000, and the budget had ~45 min spare.
+    "cpu": ReproducePreset("cpu", 0.1, "cpu", 1500, 400, None, None, 2, 15.0, 2, eval_min=8),
     # The paper's data and model sizes, for a GPU.
     "paper": ReproducePreset("paper", 1.0, "paper", None, 500, None, None, 5, 15.0, 1,
                              eval_min=20),

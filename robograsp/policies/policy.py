@@ -44,12 +44,17 @@ class PolicyObservation:
 
 class Policy:
     def __init__(self, state: dict, device: str | torch.device = "cpu",
-                 seed: int = 0, num_inference_steps: int | None = None) -> None:
+                 seed: int = 0, num_inference_steps: int | None = None,
+                 action_steps: int | None = None) -> None:
         where = state.get("path", "checkpoint")
         self.config: PolicyConfig = config_from_dict(PolicyConfig, state["policy_config"], where)
         if num_inference_steps is not None:
             # DDIM can sample with fewer steps than it trained with: latency for quality.
             self.config = replace(self.config, num_inference_steps=num_inference_steps)
+        if action_steps is not None:
+            # Executing a shorter prefix replans more often (more closed-loop, more compute);
+            # the model is unchanged, PolicyConfig validates the range against the horizon.
+            self.config = replace(self.config, n_action_steps=action_steps)
         self.class_names: list[str] = list(state["class_names"])
         self.action_layout: list[str] = list(state["action_layout"])
         self.step: int = int(state["step"])
@@ -72,9 +77,10 @@ class Policy:
     @classmethod
     def load(cls, path: str | Path, device: str | torch.device = "cpu",
              expect_policy: str | None = None, seed: int = 0,
-             num_inference_steps: int | None = None) -> Policy:
+             num_inference_steps: int | None = None,
+             action_steps: int | None = None) -> Policy:
         return cls(checkpoint.load(path, expect_policy, map_location=device), device, seed,
-                   num_inference_steps)
+                   num_inference_steps, action_steps)
 
     @property
     def kind(self) -> str:
