@@ -4,9 +4,11 @@ Defaults work on one machine with no router and expose nothing to the LAN: the a
 hub) listens on tcp/127.0.0.1:7447 and every node connects there. Multicast scouting is
 off, because it would announce the arm to the whole LAN and, on loopback-only endpoints,
 finds nothing anyway. For several machines, listen on a LAN address on one side and
-connect to it from the other; a non-loopback listen endpoint needs a zenoh config file
-(`--zenoh-config`, where TLS or user/password authentication is set), the bus's
-counterpart of the dashboard's token rule.
+connect to it from the other. A session that listens off loopback needs a zenoh config
+file (`--zenoh-config`) that makes every peer authenticate: user/password with a
+credentials file, or TLS with client certificates (mTLS). The credentials are the bus's
+token, the counterpart of the dashboard's token rule; zenoh refuses a peer without them,
+so its commands never reach the arm.
 """
 
 from __future__ import annotations
@@ -32,6 +34,52 @@ def _is_loopback_endpoint(endpoint: str) -> bool:
         return True
     host = rest.split("#")[0].rsplit(":", 1)[0]
     return host in _LOOPBACK_HOSTS
+
+
+def _get(zcfg: zenoh.Config, key: str) -> object:
+    try:
+        return json.loads(zcfg.get_json(key))
+    except (zenoh.ZError, ValueError):
+        return None
+
+
+def _check_exposed_config(path: Path, listen_override: tuple[str, ...]) -> None:
+    """A config file whose session listens off loopback must make peers authenticate.
+
+    A file that sets no listen endpoints gets zenoh's defaults (`tcp/[::]:0` for a peer,
+    `tcp/[::]:7447` for a router: every interface), so it counts as off loopback too. The
+    error names the file and the missing field, never a secret.
+    """
+    try:
+        zcfg = zenoh.Config.from_file(str(path))
+    except zenoh.ZError as exc:
+        raise ConfigError(f"--zenoh-config {path}: not a valid zenoh config: {exc}") from exc
+    mode = _get(zcfg, "mode") or "peer"
+    endpoints = list(listen_override)
+    if not endpoints:
+        listed = _get(zcfg, "listen/endpoints")
+        if isinstance(listed, dict):  # per-mode endpoints: {router: [...], peer: [...]}
+            listed = listed.get(mode)
+        endpoints = [e for e in listed or [] if isinstance(e, str)]
+    exposed = [e for e in endpoints if not _is_loopback_endpoint(e)]
+    if mode == "client" or not exposed:
+        return  # a client never listens; loopback endpoints stay on this machine
+    where = ", ".join(exposed)
+    usrpwd = _get(zcfg, "transport/auth/usrpwd") or {}
+    tls = _get(zcfg, "transport/link/tls") or {}
+    dictionary = usrpwd.get("dictionary_file") if isinstance(usrpwd, dict) else None
+    if dictionary:
+        if not Path(dictionary).is_file():
+            raise ConfigError(f"--zenoh-config {path}: transport/auth/usrpwd/dictionary_file "
+                              f"{dictionary} does not exist")
+        return
+    if isinstance(tls, dict) and tls.get("enable_mtls") and tls.get("root_ca_certificate"):
+        return
+    raise ConfigError(
+        f"--zenoh-config {path}: this session listens on {where}, but the file makes no peer "
+        "authenticate, so anyone on the network could command the arm. Set "
+        "transport/auth/usrpwd/dictionary_file (a user:password file) or "
+        "transport/link/tls with enable_mtls and root_ca_certificate (docs/protocol.md)")
 
 
 def _check_endpoint(endpoint: str, option: str) -> None:
@@ -63,12 +111,14 @@ class BusConfig:
             if not _is_loopback_endpoint(endpoint) and self.config_file is None:
                 raise ConfigError(
                     f"--zenoh-listen {endpoint}: listening off loopback lets anyone on the "
-                    f"network reach the arm; give --zenoh-config FILE with TLS or "
-                    f"user/password authentication (docs/protocol.md)")
+                    f"network reach the arm; give --zenoh-config FILE with user/password "
+                    f"or mTLS authentication (docs/protocol.md)")
         for endpoint in self.connect:
             _check_endpoint(endpoint, "--zenoh-connect")
-        if self.config_file is not None and not Path(self.config_file).is_file():
-            raise ConfigError(f"--zenoh-config: file not found: {self.config_file}")
+        if self.config_file is not None:
+            if not Path(self.config_file).is_file():
+                raise ConfigError(f"--zenoh-config: file not found: {self.config_file}")
+            _check_exposed_config(Path(self.config_file), self.listen)
 
     @property
     def keys(self) -> Keys:
