@@ -11,6 +11,7 @@ CameraRig renders a twin (SimCameraRig) or shows camera nodes (ZenohCameraRig).
 
 from __future__ import annotations
 
+import gc
 import socket
 import sys
 import threading
@@ -55,6 +56,7 @@ from teleop_app.teleop.operator import OperatorSeat
 from teleop_app.teleop.pose_bus import PosePublisher, PoseSubscriber
 from teleop_app.teleop.safety import SafetyConfig
 from teleop_app.teleop.xr_input import XRInput
+from teleop_app.timing import GCPauses
 
 OUTCOMES = ("auto", "success", "failure")
 SWITCH_INTERVAL = 0.0005  # [s]
@@ -126,6 +128,7 @@ class TeleopApp:
         self.prompt: PromptBox | None = None  # the operator's prompt box (dashboard)
         self.runner = PolicyRunner(self)  # closed-loop policy runs (policy_run/)
         self._lock = threading.RLock()
+        self.gc_pauses = GCPauses()
         self.dashboard: Any = None
         self.proxy: DashboardProxy | None = None
 
@@ -152,8 +155,16 @@ class TeleopApp:
                 self.proxy.start()
             else:
                 self.dashboard = Dashboard(self, self.cfg.host, self.cfg.port)
+        # A full collection rescans every object start-up made (models, MuJoCo, viser),
+        # 80-180 ms with the GIL held: the loop stalled every ~2 minutes in the soak.
+        # Frozen, those objects are left out of every later scan.
+        gc.collect()
+        gc.freeze()
+        self.gc_pauses.install()
 
     def stop(self) -> None:
+        self.gc_pauses.remove()
+        gc.unfreeze()  # an app started again in this process freezes afresh
         self.runner.stop()
         self.recorder.close()  # an unsaved episode is discarded, the writer process ends
         if self.proxy is not None:
@@ -330,6 +341,9 @@ class TeleopApp:
             "loop_jitter_ms_p99": round(loop.jitter_ms_p99, 3),
             "loop_tick_ms_p99": round(loop.tick_ms_p99, 3),
             "loop_skipped_slots": loop.skipped_slots,
+            "gc_full_collections": self.gc_pauses.count,
+            "gc_full_pause_ms_last": round(self.gc_pauses.last_ms, 2),
+            "gc_full_pause_ms_max": round(self.gc_pauses.max_ms, 2),
             "loop_scheduling": self.loop.scheduling,
             "recording": rec.recording,
             "frames": rec.frames,

@@ -1,7 +1,10 @@
-"""Timing helpers shared by the app's threads: fixed-rate schedules and rate meters."""
+"""Timing helpers shared by the app's threads: fixed-rate schedules, rate meters, and the
+interpreter's garbage-collection pauses (which stall every thread at once)."""
 
 from __future__ import annotations
 
+import gc
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -64,3 +67,41 @@ class RateMeter:
     def rate(self, now: float | None = None) -> float:
         self._trim(time.monotonic() if now is None else now)
         return len(self._times) / self.window
+
+
+class GCPauses:
+    """Durations of the interpreter's full (generation-2) collections.
+
+    A full collection holds the GIL for its whole scan, so every thread stalls, the control
+    loop included. With torch, ultralytics, MuJoCo and viser loaded, the app's start-up heap
+    is ~450k objects, and a full scan took 80-180 ms; the app freezes that heap after
+    start-up (gc.freeze), and this shows what the remaining collections cost."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.last_ms = 0.0
+        self.max_ms = 0.0
+        self._started: float | None = None
+        self._lock = threading.Lock()
+
+    def install(self) -> None:
+        if self._callback not in gc.callbacks:
+            gc.callbacks.append(self._callback)
+
+    def remove(self) -> None:
+        if self._callback in gc.callbacks:
+            gc.callbacks.remove(self._callback)
+
+    def _callback(self, phase: str, info: dict) -> None:
+        if info.get("generation") != 2:
+            return
+        now = time.perf_counter()
+        if phase == "start":
+            self._started = now
+        elif self._started is not None:
+            ms = (now - self._started) * 1000.0
+            with self._lock:
+                self.count += 1
+                self.last_ms = ms
+                self.max_ms = max(self.max_ms, ms)
+            self._started = None

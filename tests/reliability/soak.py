@@ -164,7 +164,10 @@ class Soak:
                 "loop_jitter_ms_p99": s["loop_jitter_ms_p99"], "pose_hz": s["pose_hz"],
                 "detector_hz": s["detector_hz"] or 0.0, "recording": float(s["recording"]),
                 "frames": s["frames"], "dropped": s["dropped_frames"],
-                "episodes_saved": s["episodes_saved"]})
+                "episodes_saved": s["episodes_saved"],
+                "skipped_slots": s["loop_skipped_slots"],
+                "gc_full_collections": s["gc_full_collections"],
+                "gc_full_pause_ms_max": s["gc_full_pause_ms_max"]})
 
 
 def summarise(cfg: SoakConfig, soak: Soak, out: Path) -> dict[str, Any]:
@@ -198,6 +201,9 @@ def summarise(cfg: SoakConfig, soak: Soak, out: Path) -> dict[str, Any]:
         "latency_ms_p99_max": max((s["latency_ms_p99"] for s in samples), default=0),
         "detector_hz_median": float(np.median([s["detector_hz"] for s in samples]))
         if samples else 0.0,
+        "loop_skipped_slots": samples[-1]["skipped_slots"] if samples else 0,
+        "gc_full_collections": samples[-1]["gc_full_collections"] if samples else 0,
+        "gc_full_pause_ms_max": samples[-1]["gc_full_pause_ms_max"] if samples else 0.0,
     }
     failures = []
     if report.bad or not episodes:

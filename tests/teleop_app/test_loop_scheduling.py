@@ -39,3 +39,16 @@ def test_the_app_status_says_how_the_loop_is_scheduled(app: TeleopApp) -> None:
         time.sleep(0.01)  # the loop thread sets it as it starts
     s = app.status()["loop_scheduling"]
     assert s == "SCHED_FIFO 10" or s.startswith("normal (SCHED_FIFO 10 refused"), s
+
+
+def test_start_up_heap_is_left_out_of_full_collections(app: TeleopApp) -> None:
+    """A full collection over everything start-up built stalled the loop for 80-180 ms;
+    after start that heap is frozen, and status reports what full collections still cost."""
+    import gc
+
+    assert gc.get_freeze_count() > 10_000  # models, MuJoCo, servers: all frozen
+    before = app.status()["gc_full_collections"]
+    gc.collect()
+    s = app.status()
+    assert s["gc_full_collections"] == before + 1 and s["gc_full_pause_ms_last"] > 0.0
+    assert s["gc_full_pause_ms_max"] >= s["gc_full_pause_ms_last"]
