@@ -128,9 +128,9 @@ def run(seconds: float, nice: int = 0, loop_priority: int = 10) -> dict[str, Any
 
 
 def markdown(results: dict[str, Any]) -> str:
-    lines = ["| dashboard tabs | app CPU (of one core) | loop rate median (min) | "
-             "tick lateness p99 | tick work p99 | skipped slots | pose → command p99 | "
-             "pose rate |",
+    lines = [("| dashboard tabs | app CPU (of one core) | loop rate median (min) | "
+              "tick lateness p99 | tick work p99 | skipped slots | pose → command p99 | "
+              "pose rate |"),
              "|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for n, r in results.items():
         if not isinstance(r, dict):

@@ -2,10 +2,10 @@
 
 Each browser tab is its own client with its own "Control" folder (viser per-client GUI):
 who controls the robot, a "Take control" button and a "Release control" button (the seat
-is free again, e.g. for the headset on the bus, whose operator cannot click here). The dashboard's motion callbacks go
-through `allows(event)`: a watcher's drag or click is undone and answered with a
-notification instead of moving anything. A tab that loses the seat gets a notification
-naming who took it.
+is free again, e.g. for the headset on the bus, whose operator cannot click here). The
+dashboard's motion callbacks go through `allows(event)`: a watcher's drag or click is
+undone and answered with a notification instead of moving anything. A tab that loses the
+seat gets a notification naming who took it.
 """
 
 from __future__ import annotations

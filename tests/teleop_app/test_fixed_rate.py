@@ -4,6 +4,8 @@ run ahead of the nominal rate (the per-tick velocity limit relies on it)."""
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 from teleop_app.timing import FixedRate
 
 
@@ -57,5 +59,5 @@ def test_ticks_never_run_ahead_of_the_schedule() -> None:
     starts = run(rate, clock, body)
     for k, t in enumerate(starts):
         assert k <= t / 0.01 + 1 + 1e-6, (k, t)  # at most one tick per 10 ms slot
-    later = [b - a for a, b in zip(starts, starts[1:])]
+    later = [b - a for a, b in pairwise(starts)]
     assert min(later) >= 1e-4 - 1e-12  # a real-time thread always yields
