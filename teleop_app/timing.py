@@ -74,8 +74,9 @@ class GCPauses:
 
     A full collection holds the GIL for its whole scan, so every thread stalls, the control
     loop included. With torch, ultralytics, MuJoCo and viser loaded, the app's start-up heap
-    is ~450k objects, and a full scan took 80-180 ms; the app freezes that heap after
-    start-up (gc.freeze), and this shows what the remaining collections cost."""
+    is ~450k objects, and a full scan took 160-180 ms (beside a training run); the app
+    freezes that heap after start-up (gc.freeze), and this shows what the remaining
+    collections cost."""
 
     def __init__(self) -> None:
         self.count = 0

@@ -42,7 +42,7 @@ def test_the_app_status_says_how_the_loop_is_scheduled(app: TeleopApp) -> None:
 
 
 def test_start_up_heap_is_left_out_of_full_collections(app: TeleopApp) -> None:
-    """A full collection over everything start-up built stalled the loop for 80-180 ms;
+    """A full collection over everything start-up built held the GIL for 160-180 ms;
     after start that heap is frozen, and status reports what full collections still cost."""
     import gc
 
