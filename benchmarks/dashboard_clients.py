@@ -5,7 +5,10 @@ Chromium dashboard tabs open (`python -m benchmarks.dashboard_clients [--seconds
 streams XR frames at 120 Hz with the clutch held over the real WebSocket, so the loop is
 doing real work; each tab renders the twin in 3D (SwiftShader) and both camera feeds.
 After the tabs have loaded, /api/status is sampled every second for `--seconds`: loop rate,
-tick lateness p99 and pose -> command latency p99. Prints a markdown table and one JSON line.
+tick lateness p99 and pose -> command latency p99. Meanwhile a reference thread alone in
+its own process (benchmarks/rt_probe.py, same rate and priority) counts its own late
+wake-ups: what the machine, not the app, costs a real-time thread. Prints a markdown table
+and one JSON line.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ import argparse
 import asyncio
 import json
 import os
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -58,7 +63,16 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _sample(app: AppProcess, seconds: float) -> dict[str, float]:
+def _start_probe(seconds: float, priority: int) -> subprocess.Popen[str]:
+    """The reference thread (benchmarks/rt_probe.py) over the same window."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "benchmarks.rt_probe", "--seconds", str(seconds),
+         "--priority", str(priority)], stdout=subprocess.PIPE, text=True,
+        cwd=Path(__file__).resolve().parents[1])
+
+
+def _sample(app: AppProcess, seconds: float, priority: int = 10) -> dict[str, float]:
+    probe = _start_probe(seconds, priority)
     rows = []
     cpu0, t0 = _cpu_seconds(app.pid), time.monotonic()
     skipped0 = app.status()["loop_skipped_slots"]
@@ -70,6 +84,7 @@ def _sample(app: AppProcess, seconds: float) -> dict[str, float]:
     arr = np.array(rows)
     elapsed = time.monotonic() - t0
     app_cpu = (_cpu_seconds(app.pid) - cpu0) / elapsed
+    reference = json.loads(probe.communicate(timeout=seconds + 30)[0])
     return {"app_cpu_percent": 100.0 * app_cpu,
             "loop_hz_median": float(np.median(arr[:, 0])),
             "loop_hz_min": float(arr[:, 0].min()),
@@ -77,7 +92,10 @@ def _sample(app: AppProcess, seconds: float) -> dict[str, float]:
             "latency_ms_p99_median": float(np.median(arr[:, 2])),
             "pose_hz_median": float(np.median(arr[:, 3])),
             "tick_ms_p99_median": float(np.median(arr[:, 4])),
-            "skipped_slots_per_s": (s["loop_skipped_slots"] - skipped0) / elapsed}
+            "skipped_slots_per_s": (s["loop_skipped_slots"] - skipped0) / elapsed,
+            "reference_late_per_s": reference["over_a_period_per_s"],
+            "reference_late_ms_p99": reference["late_ms_p99"],
+            "reference_late_ms_max": reference["late_ms_max"]}
 
 
 def _browser_executable(nice: int, tmp: Path) -> str:
@@ -117,7 +135,7 @@ def run(seconds: float, nice: int = 0, loop_priority: int = 10) -> dict[str, Any
                             state="visible", timeout=60_000)
                         pages.append(page)
                     time.sleep(3.0)  # tabs settled, status windows refreshed
-                    results[str(n)] = _sample(app, seconds)
+                    results[str(n)] = _sample(app, seconds, loop_priority)
                     print(f"{n} tabs: {results[str(n)]}", flush=True)
                 browser.close()
         finally:
@@ -129,15 +147,16 @@ def run(seconds: float, nice: int = 0, loop_priority: int = 10) -> dict[str, Any
 
 def markdown(results: dict[str, Any]) -> str:
     lines = [("| dashboard tabs | app CPU (of one core) | loop rate median (min) | "
-              "tick lateness p99 | tick work p99 | skipped slots | pose → command p99 | "
-              "pose rate |"),
-             "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              "tick lateness p99 | tick work p99 | skipped slots | reference thread late | "
+              "pose → command p99 | pose rate |"),
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for n, r in results.items():
         if not isinstance(r, dict):
             continue
         lines.append(f"| {n} | {r['app_cpu_percent']:.0f} % | {r['loop_hz_median']:.0f} Hz "
                      f"({r['loop_hz_min']:.0f}) | {r['jitter_ms_p99_median']:.2f} ms | "
                      f"{r['tick_ms_p99_median']:.2f} ms | {r['skipped_slots_per_s']:.1f}/s | "
+                     f"{r['reference_late_per_s']:.2f}/s | "
                      f"{r['latency_ms_p99_median']:.2f} ms | {r['pose_hz_median']:.0f} Hz |")
     return "\n".join(lines)
 

@@ -304,18 +304,24 @@ class ControlLoop:
         return Pose.make(self.safety.commanded.pos + delta * (limit / dist), TOP_DOWN)
 
     def status(self) -> LoopStatus:
+        # Copies under the lock, statistics after: the tick waits on this lock, and a
+        # status reader may be preempted mid-percentile.
         with self._lock:
-            lat = np.array(self._latencies[-500:]) * 1000.0 if self._latencies else np.zeros(1)
-            return LoopStatus(
-                target=self.safety.commanded, gripper=self.gripper,
-                engaged=self.clutch.engaged, source=self.source,
-                safety_state=self.safety.stats.state, loop_hz=self._rate.rate(),
-                ik_error_mm=self.ik_error * 1000.0,
-                latency_ms_p50=float(np.percentile(lat, 50)),
-                latency_ms_p99=float(np.percentile(lat, 99)),
-                rejected_jumps=self.safety.stats.rejected_jumps,
-                jitter_ms_p99=float(np.percentile(self.jitter_ms, 99)) if self.jitter_ms
-                else 0.0,
-                tick_ms_p99=float(np.percentile(self.tick_ms, 99)) if self.tick_ms else 0.0,
-                skipped_slots=self._schedule.skipped if self._schedule is not None else 0,
-            )
+            lat = self._latencies[-500:]
+            jitter, work = list(self.jitter_ms), list(self.tick_ms)
+            target, gripper, engaged = self.safety.commanded, self.gripper, self.clutch.engaged
+            source, stats = self.source, self.safety.stats
+            safety_state, rejected = stats.state, stats.rejected_jumps
+            ik_error = self.ik_error
+        lat_ms = np.array(lat) * 1000.0 if lat else np.zeros(1)
+        return LoopStatus(
+            target=target, gripper=gripper, engaged=engaged, source=source,
+            safety_state=safety_state, loop_hz=self._rate.rate(),
+            ik_error_mm=ik_error * 1000.0,
+            latency_ms_p50=float(np.percentile(lat_ms, 50)),
+            latency_ms_p99=float(np.percentile(lat_ms, 99)),
+            rejected_jumps=rejected,
+            jitter_ms_p99=float(np.percentile(jitter, 99)) if jitter else 0.0,
+            tick_ms_p99=float(np.percentile(work, 99)) if work else 0.0,
+            skipped_slots=self._schedule.skipped if self._schedule is not None else 0,
+        )

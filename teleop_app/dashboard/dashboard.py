@@ -8,6 +8,7 @@ callbacks only call into the app; they never touch the robot or the disk themsel
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -32,6 +33,16 @@ if TYPE_CHECKING:
 SCENE_HZ = 30.0
 FEED_HZ = 15.0
 STATUS_HZ = 5.0
+# [tab-updates/s] of the 3D twin, shared by every open tab. Each moved body is a message
+# serialised per tab in this process, and that Python time is taken from the control
+# loop's GIL: 5 tabs at 30 Hz cost it ~4 skipped slots a second on 2 cores, at 6 Hz ~1
+# (docs/reliability.md). Past two tabs the view slows down instead.
+SCENE_TAB_BUDGET = 60.0
+
+
+def scene_every(tabs: int) -> int:
+    """Update the 3D twin on every n-th dashboard tick (ticks run at SCENE_HZ)."""
+    return max(1, math.ceil(tabs * SCENE_HZ / SCENE_TAB_BUDGET))
 
 
 class Dashboard:
@@ -201,7 +212,8 @@ class Dashboard:
         while self._running.is_set():
             try:
                 if not self.replaying:
-                    self._update_scene()
+                    if i % scene_every(len(self.server.get_clients())) == 0:
+                        self._update_scene()
                     if i % feed_every == 0:
                         self._update_images()
                 if i % status_every == 0:
@@ -214,11 +226,15 @@ class Dashboard:
     def _update_scene(self) -> None:
         robot = self.app.robot
         with robot.lock:
-            if robot.twin is not self._twin:  # task or target changed: new model
-                self._twin = robot.twin
-                self.view.remove()
-                self.view = TwinSceneView(self.server, self._twin.model)
-            self.view.update(self._twin.data)
+            rebuilt = robot.twin is not self._twin
+            if not rebuilt:
+                poses = self.view.read(self._twin.data)
+        if rebuilt:  # task or target changed: new model (meshes built outside the lock)
+            self._twin = robot.twin
+            self.view.remove()
+            self.view = TwinSceneView(self.server, self._twin.model)
+            return
+        self.view.send(poses)
         if not self._dragging:
             target = self.app.loop.safety.commanded.pos
             if np.linalg.norm(np.array(self.gizmo.position) - target) > 1e-4:

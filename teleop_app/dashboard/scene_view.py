@@ -64,26 +64,33 @@ class TwinSceneView:
                 position=tuple(m.geom_pos[g]), wxyz=tuple(m.geom_quat[g]),
             )
 
-    def update(self, data: mujoco.MjData) -> None:
-        """Move every body to its pose in `data` (call with the twin's lock held).
-
-        Only bodies that moved are sent: every message goes to every connected tab, and
-        most of the scene (table, objects at rest, the arm while it holds) is still."""
+    def read(self, data: mujoco.MjData) -> np.ndarray:
+        """(bodies, 7) position + quaternion of every drawn body: a copy, so take it with
+        the twin's lock held and `send` it after letting go."""
         bodies = list(self._frames)
-        poses = np.hstack([data.xpos[bodies], data.xquat[bodies]])  # one copy, vectorised
-        moved = (np.ones(len(bodies), bool) if self._sent is None
+        return np.hstack([data.xpos[bodies], data.xquat[bodies]])
+
+    def send(self, poses: np.ndarray) -> None:
+        """Move the bodies that moved since the last send (every message goes to every
+        connected tab, and most of the scene is still: the table, objects at rest, the arm
+        while it holds). Costs Python time per tab, so never under the twin's lock."""
+        moved = (np.ones(len(poses), bool) if self._sent is None
                  else np.abs(poses - self._sent).max(axis=1) > MOVE_EPS)
         if not moved.any():
             return
+        frames = list(self._frames.values())
         with self.server.atomic():
             for k in np.flatnonzero(moved):
-                frame = self._frames[bodies[k]]
-                frame.position = poses[k, :3]
-                frame.wxyz = poses[k, 3:]
+                frames[k].position = poses[k, :3]
+                frames[k].wxyz = poses[k, 3:]
         if self._sent is None:
             self._sent = poses
         else:  # only what was sent: a slow drift below MOVE_EPS a frame still adds up
             self._sent[moved] = poses[moved]
+
+    def update(self, data: mujoco.MjData) -> None:
+        """read + send, for a caller that owns `data` alone."""
+        self.send(self.read(data))
 
     def remove(self) -> None:
         for frame in self._frames.values():

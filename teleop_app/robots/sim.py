@@ -1,7 +1,11 @@
 """The MuJoCo twin as the app's robot: physics runs in its own thread, in real time.
 
-The twin is shared with the simulated camera rig (which renders it) under `lock`; the
-lock is held only for one physics chunk or one render, so neither starves the other.
+The twin is shared with the simulated camera rig (which copies its state to render) and
+the dashboard under `lock`, held only for one physics chunk or one copy. The control loop
+never takes it: `command` leaves the newest target in a slot that the physics thread
+applies before its next chunk, as a real arm's controller picks up the newest setpoint.
+A normal-priority thread preempted while holding the lock (by a browser, say) therefore
+cannot stall a real-time loop (priority inversion; docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ import time
 
 import numpy as np
 
+from robograsp.errors import ConfigError
 from robograsp.geometry import FloatArray
 from robograsp.sim.robot_spec import RobotSpec
 from robograsp.sim.scene import SceneConfig
@@ -34,8 +39,9 @@ class SimRobot(Robot):
         self._seed = seed
         self._episode = 0
         self.twin = self._build(task, target)
-        self._q_cmd = self.twin.arm_qpos()
-        self._grip_cmd = 0.0
+        # (q, gripper) for the physics thread to apply; replaced whole, never mutated, so
+        # a plain attribute store is the hand-off (atomic under the GIL).
+        self._pending: tuple[FloatArray, float] | None = None
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
         self.realtime_factor = 0.0
@@ -58,8 +64,7 @@ class SimRobot(Robot):
             else:
                 rng = np.random.default_rng([self._seed, self._episode])
                 self.twin.reset(self.twin.task.placement(target, None, rng))
-            self._q_cmd = self.twin.arm_qpos()
-            self._grip_cmd = 0.0
+            self._pending = None  # an old target must not pull the arm off home
 
     # --- Robot --------------------------------------------------------------------------
     @property
@@ -87,11 +92,15 @@ class SimRobot(Robot):
 
     @requires_connection
     def command(self, q: FloatArray, gripper: float) -> None:
-        q = np.asarray(q, dtype=np.float64)
-        with self.lock:
-            self.twin.command(q, gripper)  # validates shape and finiteness
-            self._q_cmd = q.copy()
-            self._grip_cmd = float(gripper)
+        """Validated here, so a bad target raises in the caller; applied by the physics
+        thread before its next chunk, which is when it would first act anyway."""
+        q = np.array(q, dtype=np.float64)  # a copy: the caller may reuse its array
+        n = len(self.spec.arm_joints)
+        if q.shape != (n,) or not np.all(np.isfinite(q)):
+            raise ConfigError(f"arm command must be {n} finite values, got {q}")
+        if not np.isfinite(gripper):
+            raise ConfigError(f"gripper command must be finite, got {gripper}")
+        self._pending = (q, float(gripper))
 
     def _physics(self) -> None:
         start_wall = time.monotonic()
@@ -104,6 +113,9 @@ class SimRobot(Robot):
                     start_wall, start_sim = time.monotonic(), twin.time
                 elif twin.time < start_sim - 1e-9:
                     start_wall, start_sim = time.monotonic(), twin.time
+                pending = self._pending
+                if pending is not None:  # re-applied each chunk: cheap, and never lost
+                    twin.command(*pending)
                 behind = (time.monotonic() - start_wall) - (twin.time - start_sim)
                 if behind > 0.25:  # never try to catch up more than a quarter second
                     start_wall += behind - 0.25
