@@ -156,9 +156,9 @@ class TeleopApp:
             else:
                 self.dashboard = Dashboard(self, self.cfg.host, self.cfg.port)
         # A full collection rescans every object start-up made (models, MuJoCo, viser):
-        # 160-180 ms with the GIL held, measured beside a training run, and the likely
-        # cause of the loop's dips every ~2 minutes in the soak (docs/reliability.md).
-        # Frozen, those objects are left out of every later scan.
+        # 160-180 ms with the GIL held, measured beside a training run, which a 200 Hz
+        # loop would feel as 30+ lost ticks (docs/reliability.md). Frozen, those objects
+        # are left out of every later scan.
         gc.collect()
         gc.freeze()
         self.gc_pauses.install()

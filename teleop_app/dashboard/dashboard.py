@@ -35,8 +35,8 @@ FEED_HZ = 15.0
 STATUS_HZ = 5.0
 # [tab-updates/s] of the 3D twin, shared by every open tab. Each moved body is a message
 # serialised per tab in this process, and that Python time is taken from the control
-# loop's GIL: 5 tabs at 30 Hz cost it ~4 skipped slots a second on 2 cores, at 6 Hz ~1
-# (docs/reliability.md). Past two tabs the view slows down instead.
+# loop's GIL: with 5 tabs on 2 cores the loop skipped 5.5 slots a second with the view at
+# 30 Hz, 1.3 at 5 Hz (docs/reliability.md). Past two tabs the view slows down instead.
 SCENE_TAB_BUDGET = 60.0
 
 
@@ -233,8 +233,8 @@ class Dashboard:
             self._twin = robot.twin
             self.view.remove()
             self.view = TwinSceneView(self.server, self._twin.model)
-            return
-        self.view.send(poses)
+        else:
+            self.view.send(poses)
         if not self._dragging:
             target = self.app.loop.safety.commanded.pos
             if np.linalg.norm(np.array(self.gizmo.position) - target) > 1e-4:
