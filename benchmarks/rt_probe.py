@@ -16,6 +16,9 @@ import time
 
 import numpy as np
 
+from teleop_app.control.loop import MIN_SLEEP_S
+from teleop_app.timing import FixedRate
+
 
 def probe(seconds: float, hz: float = 200.0, priority: int = 10) -> dict[str, float | str]:
     scheduling = "normal"
@@ -25,26 +28,19 @@ def probe(seconds: float, hz: float = 200.0, priority: int = 10) -> dict[str, fl
             scheduling = f"SCHED_FIFO {priority}"
         except (OSError, AttributeError) as exc:
             scheduling = f"normal ({exc})"
-    period = 1.0 / hz
+    # The loop's own schedule (same skipping, same minimum sleep), so the two compare.
+    rate = FixedRate(hz, min_sleep=MIN_SLEEP_S if scheduling.startswith("SCHED_FIFO")
+                     else 0.0)
     lateness: list[float] = []
-    slot = time.monotonic()
-    end = slot + seconds
-    while True:
-        slot += period
-        delay = slot - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        now = time.monotonic()
-        lateness.append(now - slot)
-        if now > end:
-            break
-        if now - slot > period:  # as the loop does: a period behind skips, never catches up
-            slot = now
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        lateness.append(rate.lateness())
+        rate.sleep()
     late = np.array(lateness) * 1000.0
     return {"scheduling": scheduling, "wakeups": float(len(late)),
             "late_ms_p50": float(np.percentile(late, 50)),
             "late_ms_p99": float(np.percentile(late, 99)), "late_ms_max": float(late.max()),
-            "over_a_period_per_s": float((late > period * 1000.0).sum() / seconds)}
+            "over_a_period_per_s": float((late > rate.period * 1000.0).sum() / seconds)}
 
 
 def main() -> int:

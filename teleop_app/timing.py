@@ -15,8 +15,8 @@ class FixedRate:
 
     A thread less than one period behind keeps the schedule: its next slot starts at once,
     so one slow tick does not cost a tick (dropping the overrun instead cost a 200 Hz loop
-    3.5 % of its ticks beside five niced dashboard tabs). A thread further behind skips the missed
-    slots instead of bursting to catch up. Slots never start early, so over any window no
+    3.5 % of its ticks beside five niced dashboard tabs). A thread further behind skips the
+    missed slots instead of bursting to catch up. Slots never start early, so over any window no
     more ticks run than the nominal rate allows (a per-tick velocity limit stays a velocity
     limit). min_sleep: sleep at least this long [s] even when behind (a real-time thread
     must never hold a core). clock / sleeper: for tests; default the monotonic clock."""

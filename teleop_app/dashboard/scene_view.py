@@ -40,6 +40,8 @@ class TwinSceneView:
         self._frames: dict[int, viser.FrameHandle] = {}
         self._sent: np.ndarray | None = None  # (bodies, 7) poses last sent, _frames order
         self._draw()
+        self._bodies = list(self._frames)  # row order of read() and send()
+        self._frame_rows = list(self._frames.values())
 
     def _draw(self) -> None:
         m = self.model
@@ -67,8 +69,7 @@ class TwinSceneView:
     def read(self, data: mujoco.MjData) -> np.ndarray:
         """(bodies, 7) position + quaternion of every drawn body: a copy, so take it with
         the twin's lock held and `send` it after letting go."""
-        bodies = list(self._frames)
-        return np.hstack([data.xpos[bodies], data.xquat[bodies]])
+        return np.hstack([data.xpos[self._bodies], data.xquat[self._bodies]])
 
     def send(self, poses: np.ndarray) -> None:
         """Move the bodies that moved since the last send (every message goes to every
@@ -78,11 +79,10 @@ class TwinSceneView:
                  else np.abs(poses - self._sent).max(axis=1) > MOVE_EPS)
         if not moved.any():
             return
-        frames = list(self._frames.values())
         with self.server.atomic():
             for k in np.flatnonzero(moved):
-                frames[k].position = poses[k, :3]
-                frames[k].wxyz = poses[k, 3:]
+                self._frame_rows[k].position = poses[k, :3]
+                self._frame_rows[k].wxyz = poses[k, 3:]
         if self._sent is None:
             self._sent = poses
         else:  # only what was sent: a slow drift below MOVE_EPS a frame still adds up
@@ -97,6 +97,7 @@ class TwinSceneView:
             frame.remove()
         self.server.scene.add_frame(ROOT, show_axes=False).remove()
         self._frames.clear()
+        self._bodies, self._frame_rows = [], []
         self._sent = None
 
 

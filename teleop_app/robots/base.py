@@ -13,7 +13,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
-from robograsp.errors import RoboGraspError
+import numpy as np
+
+from robograsp.errors import ConfigError, RoboGraspError
 from robograsp.geometry import FloatArray, Pose
 from robograsp.sim.robot_spec import RobotSpec
 
@@ -60,6 +62,15 @@ class Robot(abc.ABC):
 
     def __init__(self, spec: RobotSpec) -> None:
         self.spec = spec
+
+    def _checked_target(self, q: FloatArray) -> FloatArray:
+        """A float64 copy of joint targets, or ConfigError if they are the wrong length or
+        not finite: every implementation refuses them in the caller, before they leave."""
+        target = np.array(q, dtype=np.float64)
+        n = len(self.spec.arm_joints)
+        if target.shape != (n,) or not np.all(np.isfinite(target)):
+            raise ConfigError(f"arm command must be {n} finite values, got {target}")
+        return target
 
     @property
     @abc.abstractmethod

@@ -94,10 +94,7 @@ class SimRobot(Robot):
     def command(self, q: FloatArray, gripper: float) -> None:
         """Validated here, so a bad target raises in the caller; applied by the physics
         thread before its next chunk, which is when it would first act anyway."""
-        q = np.array(q, dtype=np.float64)  # a copy: the caller may reuse its array
-        n = len(self.spec.arm_joints)
-        if q.shape != (n,) or not np.all(np.isfinite(q)):
-            raise ConfigError(f"arm command must be {n} finite values, got {q}")
+        q = self._checked_target(q)  # a copy: the caller may reuse its array
         if not np.isfinite(gripper):
             raise ConfigError(f"gripper command must be finite, got {gripper}")
         self._pending = (q, float(gripper))
@@ -113,13 +110,13 @@ class SimRobot(Robot):
                     start_wall, start_sim = time.monotonic(), twin.time
                 elif twin.time < start_sim - 1e-9:
                     start_wall, start_sim = time.monotonic(), twin.time
-                pending = self._pending
-                if pending is not None:  # re-applied each chunk: cheap, and never lost
-                    twin.command(*pending)
                 behind = (time.monotonic() - start_wall) - (twin.time - start_sim)
                 if behind > 0.25:  # never try to catch up more than a quarter second
                     start_wall += behind - 0.25
                 if behind > 0:
+                    pending = self._pending
+                    if pending is not None:  # the newest target, re-applied: never lost
+                        twin.command(*pending)
                     twin.step(PHYSICS_CHUNK)
                 elapsed = time.monotonic() - start_wall
                 self.realtime_factor = (twin.time - start_sim) / elapsed if elapsed > 0 else 0

@@ -113,10 +113,7 @@ class ZenohRobot(Robot):
 
     @requires_connection
     def command(self, q: FloatArray, gripper: float) -> None:
-        q = np.asarray(q, dtype=np.float64)
-        if q.shape != (len(self.spec.arm_joints),) or not np.all(np.isfinite(q)):
-            raise ConfigError(f"arm command must be {len(self.spec.arm_joints)} finite "
-                              f"values, got {q}")
+        q = self._checked_target(q)
         if not self.ready or self._publisher is None:
             self.dropped += 1  # never send motion to an arm that is gone or stale
             return
