@@ -74,18 +74,24 @@ def _start_probe(seconds: float, priority: int) -> subprocess.Popen[str]:
 def _sample(app: AppProcess, seconds: float, priority: int = 10) -> dict[str, float]:
     probe = _start_probe(seconds, priority)
     rows = []
+    first = app.status()
+    loop_pid = first["loop_pid"]  # None: the loop is a thread of the app (--loop-in-process)
     cpu0, t0 = _cpu_seconds(app.pid), time.monotonic()
-    skipped0 = app.status()["loop_skipped_slots"]
+    loop_cpu0 = _cpu_seconds(loop_pid) if loop_pid else 0.0
+    skipped0 = first["loop_skipped_slots"]
     for _ in range(int(seconds)):
         time.sleep(1.0)
         s = app.status()
         rows.append((s["loop_hz"], s["loop_jitter_ms_p99"], s["latency_ms_p99"],
-                     s["pose_hz"], s["loop_tick_ms_p99"]))
+                     s["pose_hz"], s["loop_tick_ms_p99"], s["loop_link_ms_p99"]))
     arr = np.array(rows)
     elapsed = time.monotonic() - t0
     app_cpu = (_cpu_seconds(app.pid) - cpu0) / elapsed
+    loop_cpu = (_cpu_seconds(loop_pid) - loop_cpu0) / elapsed if loop_pid else 0.0
     reference = json.loads(probe.communicate(timeout=seconds + 30)[0])
     return {"app_cpu_percent": 100.0 * app_cpu,
+            "loop_process_cpu_percent": 100.0 * loop_cpu,
+            "link_ms_p99_median": float(np.median(arr[:, 5])),
             "loop_hz_median": float(np.median(arr[:, 0])),
             "loop_hz_min": float(arr[:, 0].min()),
             "jitter_ms_p99_median": float(np.median(arr[:, 1])),
@@ -109,13 +115,15 @@ def _browser_executable(nice: int, tmp: Path) -> str:
     return str(wrapper)
 
 
-def run(seconds: float, nice: int = 0, loop_priority: int = 10) -> dict[str, Any]:
+def run(seconds: float, nice: int = 0, loop_priority: int = 10,
+        in_process: bool = False) -> dict[str, Any]:
     from playwright.sync_api import sync_playwright
 
-    results: dict[str, Any] = {}
+    results: dict[str, Any] = {"loop": "app thread" if in_process else "own process"}
+    extra = ("--loop-priority", str(loop_priority)) + (
+        ("--loop-in-process",) if in_process else ())
     with tempfile.TemporaryDirectory() as tmp:
-        app = AppProcess(Path(tmp), Path(tmp) / "rec", fps=30.0,
-                         extra_args=("--loop-priority", str(loop_priority)))
+        app = AppProcess(Path(tmp), Path(tmp) / "rec", fps=30.0, extra_args=extra)
         results["loop_scheduling"] = app.wait_for(
             lambda s: s["loop_scheduling"] != "not started")["loop_scheduling"]
         headset = Headset(app.base)
@@ -168,12 +176,16 @@ def main() -> int:
                         help="run Chromium at this nice level (browsers elsewhere)")
     parser.add_argument("--loop-priority", type=int, default=10,
                         help="teleop-app --loop-priority (0: normal scheduling)")
+    parser.add_argument("--loop-in-process", action="store_true",
+                        help="teleop-app --loop-in-process: the loop as a thread of the app "
+                             "(the layout before the loop had a process of its own)")
     args = parser.parse_args()
     load = os.getloadavg()[0]
-    results = run(args.seconds, args.nice, args.loop_priority)
+    results = run(args.seconds, args.nice, args.loop_priority, args.loop_in_process)
     machine = machine_info()
     machine["loadavg_1min"] = [load, os.getloadavg()[0]]
-    print(f"control loop: {results['loop_scheduling']}; browsers at nice {args.nice}")
+    print(f"control loop: {results['loop']}, {results['loop_scheduling']}; browsers at "
+          f"nice {args.nice}")
     print(markdown(results))
     print(json.dumps({"dashboard_clients": results, "browser_nice": args.nice,
                       "machine": machine}))

@@ -62,20 +62,18 @@ def bench_latency(tmp: Path, seconds: float) -> dict[str, object]:
     app = _app(tmp, fps=10.0, dashboard=True)
     try:
         for rate in (90.0, 120.0):
-            app.loop._latencies.clear()  # noqa: SLF001 - measuring, not controlling
-            app.loop.jitter_ms.clear()
             updates0, t0 = app.dashboard.scene_updates, time.monotonic()
             asyncio.run(_stream(app, rate, seconds))
             elapsed = time.monotonic() - t0
-            lat = np.array(app.loop._latencies) * 1000.0  # noqa: SLF001
-            jitter = np.abs(np.array(app.loop.jitter_ms))
+            # The loop's own windows: the last 500 poses, the last 2000 ticks.
+            status = app.loop.status()
             results[f"{rate:.0f}hz"] = {
                 "messages": int(rate * seconds),
-                "latency_ms_p50": float(np.percentile(lat, 50)),
-                "latency_ms_p99": float(np.percentile(lat, 99)),
-                "loop_hz": app.loop.status().loop_hz,
-                "loop_jitter_ms_p50": float(np.percentile(jitter, 50)),
-                "loop_jitter_ms_p99": float(np.percentile(jitter, 99)),
+                "latency_ms_p50": status.latency_ms_p50,
+                "latency_ms_p99": status.latency_ms_p99,
+                "link_ms_p99": status.link_ms_p99,
+                "loop_hz": status.loop_hz,
+                "loop_jitter_ms_p99": status.jitter_ms_p99,
                 "dashboard_hz": (app.dashboard.scene_updates - updates0) / elapsed,
                 "pose_hz": app.xr.rate.rate(),
             }

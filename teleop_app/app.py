@@ -2,6 +2,7 @@
 
     XR page ─ws─► XRServer ─► XRInput ─► ControlLoop (clutch ► safety ► IK) ─► Robot
                      └► bus (teleop/pose)      ▲ gizmo / gripper (dashboard)
+                                    (the loop runs in its own process: control/process.py)
     CameraRig snapshots ─► Recorder (writer thread) ─► recordings/*.hdf5
                         └► Dashboard (3D twin, camera feeds, status)
 
@@ -40,6 +41,7 @@ from teleop_app.config import AppConfig
 from teleop_app.jobs.api import JobsAPI
 from teleop_app.jobs.manager import JobManager
 from teleop_app.control.loop import ControlLoop, LoopConfig
+from teleop_app.control.process import LoopProcess
 from teleop_app.perception.live_detector import LiveDetector
 from teleop_app.perception.prompt import PromptBox
 from teleop_app.policy_run.runner import PolicyRunner
@@ -92,12 +94,16 @@ class TeleopApp:
             self.rig = ZenohCameraRig(self.robot, self.bus, bus.keys, cfg.fps)
         else:
             self.rig = SimCameraRig(self.robot, cfg.fps)
-        self.ik = IKController(spec)
         self.xr = XRInput(on_button=self._on_xr_button)
         self.safety_config = SafetyConfig()
-        self.loop = ControlLoop(self.robot, self.ik, self.xr, self.safety_config,
-                                LoopConfig(rate_hz=cfg.control_hz,
-                                           realtime_priority=cfg.loop_priority))
+        loop_config = LoopConfig(rate_hz=cfg.control_hz, realtime_priority=cfg.loop_priority)
+        self.loop: ControlLoop | LoopProcess
+        if cfg.loop_process:
+            self.loop = LoopProcess(self.robot, cfg.robot, self.xr, self.safety_config,
+                                    loop_config)
+        else:
+            self.loop = ControlLoop(self.robot, IKController(spec), self.xr,
+                                    self.safety_config, loop_config)
         self.live: LiveDetector | None = None
         if cfg.detector is not None:
             self.live = LiveDetector(GraspDetector(cfg.detector),
@@ -200,7 +206,7 @@ class TeleopApp:
 
     # --- recording ----------------------------------------------------------------------
     def _action(self) -> np.ndarray:
-        return np.array([*self.loop.safety.commanded.pos, self.loop.gripper])
+        return np.array([*self.loop.commanded.pos, self.loop.gripper])
 
     def _score(self, snapshot: Observation) -> None:
         monitors = self._monitors
@@ -346,6 +352,8 @@ class TeleopApp:
             "gc_full_pause_ms_last": round(self.gc_pauses.last_ms, 2),
             "gc_full_pause_ms_max": round(self.gc_pauses.max_ms, 2),
             "loop_scheduling": self.loop.scheduling,
+            "loop_link_ms_p99": round(loop.link_ms_p99, 3),
+            "loop_pid": self.loop.pid if isinstance(self.loop, LoopProcess) else None,
             "recording": rec.recording,
             "frames": rec.frames,
             "dropped_frames": rec.dropped,

@@ -53,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--loop-priority", type=int, default=10,
                    help="SCHED_FIFO priority of the control loop where permitted (needs "
                         "CAP_SYS_NICE or an rtprio limit; 0: normal scheduling)")
+    p.add_argument("--loop-in-process", action="store_true",
+                   help="run the control loop as a thread of the app instead of its own "
+                        "process (debugging; the dashboard then shares its GIL)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cert-dir", type=Path, default=DEFAULT_CERT_DIR)
     p.add_argument("--detector", type=Path, default=None,
@@ -76,7 +79,8 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
                      robot=args.robot_spec, host=args.host, port=args.port,
                      xr_port=args.xr_port, xr_http=args.xr_http, token=args.token,
                      out=args.out, fps=args.fps, control_hz=args.control_hz,
-                     loop_priority=args.loop_priority, seed=args.seed,
+                     loop_priority=args.loop_priority,
+                     loop_process=not args.loop_in_process, seed=args.seed,
                      cert_dir=args.cert_dir, detector=args.detector, robot_kind=kind,
                      cameras=args.cameras, bus=bus_config_from_args(args, "hub"),
                      arm=args.arm, pose_from_bus=args.pose_from_bus,

@@ -24,6 +24,8 @@ class AppConfig:
     port: dashboard (Viser) port; xr_port: headset page, WebSocket and /api/status.
     fps: camera and recording rate [Hz]; control_hz: control-loop rate [Hz];
     loop_priority: SCHED_FIFO priority of the control-loop thread where permitted (0: off).
+    loop_process: run the control loop in its own process (its own GIL: dashboard tabs and
+    the recorder cannot delay a tick); False runs it as a thread of the app (debugging).
     detector: grasp-detector weights (.pt) for the live overlay and recorded predictions.
     robot: the robot spec (built-in name or YAML); robot_kind: which Robot drives it, "sim"
     (the in-process twin) or "zenoh" (an arm node on the bus); cameras: "sim" (render the
@@ -45,6 +47,7 @@ class AppConfig:
     fps: float = 10.0
     control_hz: float = 200.0
     loop_priority: int = 10  # SCHED_FIFO priority of the control loop thread (0: normal)
+    loop_process: bool = True  # the loop in a process of its own (False: a thread in the app)
     seed: int = 0
     image_width: int = 320
     image_height: int = 240

@@ -11,7 +11,6 @@ import os
 import threading
 import time
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
@@ -23,18 +22,25 @@ from teleop_app.robots.base import Robot
 from teleop_app.teleop.clutch import Calibration, Clutch
 from teleop_app.teleop.safety import SafetyConfig, SafetyFilter
 from teleop_app.teleop.xr_input import XRInput
-from teleop_app.timing import FixedRate, RateMeter
 from teleop_app.teleop.xr_messages import SQUEEZE, TRIGGER
+from teleop_app.timing import FixedRate, RateMeter
 
 PRESS = 0.5
 
 
-class Autopilot(Protocol):
-    """A planned source below the operator (a policy run, teleop_app/policy_run/)."""
+@dataclass(frozen=True)
+class Plan:
+    """The current action of a planned source below the operator (a policy run,
+    teleop_app/policy_run/): tool position (3,) [m] (None: planning, nothing to follow
+    yet), gripper 0..1, when it became current (time.monotonic() [s]) and how long it
+    holds [s]. A take-over by the headset or gizmo latches per `generation`: the loop
+    ignores that plan from then on, and only a new generation (a resume) follows again."""
 
-    def propose(self, now: float, human: bool) -> tuple[FloatArray, float, float] | None:
-        """Called every tick with whether the headset or gizmo is driving now (a take-over);
-        returns (tool position (3,) [m], gripper 0..1, age [s]) or None to stay out."""
+    pos: FloatArray | None
+    gripper: float
+    stamp: float
+    period: float
+    generation: int
 
 
 @dataclass(frozen=True)
@@ -91,6 +97,7 @@ class LoopStatus:
     jitter_ms_p99: float  # how late ticks started, over the last 2000 or fewer [ms]
     tick_ms_p99: float  # how long a tick's work took, same window [ms]
     skipped_slots: int  # ticks given up since start because the loop was > 1 period behind
+    link_ms_p99: float = 0.0  # loop process -> robot.command in the app [ms] (0 in-process)
 
 
 class ControlLoop:
@@ -111,7 +118,8 @@ class ControlLoop:
         self.gripper = 0.0
         self.source = "none"
         self.allow_engage = True  # cleared by the app to refuse engaging
-        self.autopilot: Autopilot | None = None  # set by a policy run; the operator wins
+        self._plan: Plan | None = None  # set by a policy run; the operator wins
+        self._taken_over = -1  # the plan generation the operator took over from
         self.arm_lost = not robot.ready  # re-seed from the arm's state once it is ready
         self._lock = threading.Lock()
         self._gizmo_target: Pose | None = None
@@ -154,10 +162,33 @@ class ControlLoop:
         latest = self.xr.latest()
         if latest is None or latest.frame.head is None:
             return False
-        with self._lock:
-            self.calibration = Calibration.from_head(latest.frame.head.quat)
-            self.clutch.release()
+        self.set_calibration(Calibration.from_head(latest.frame.head.quat))
         return True
+
+    def set_calibration(self, calibration: Calibration) -> None:
+        with self._lock:
+            self.calibration = calibration
+            self.clutch.release()
+
+    def set_plan(self, plan: Plan | None) -> None:
+        """A policy run's current action, or None when none runs (see `Plan`)."""
+        with self._lock:
+            self._plan = plan
+
+    def taken_over(self, generation: int) -> bool:
+        """Whether the operator has driven while plan `generation` was set."""
+        return self._taken_over == generation
+
+    # --- what the app reads -------------------------------------------------------------
+    @property
+    def commanded(self) -> Pose:
+        """The target the safety filter let through last (what the arm is sent)."""
+        return self.safety.commanded
+
+    @property
+    def engaged(self) -> bool:
+        """Whether the headset clutch is held."""
+        return self.clutch.engaged
 
     def resync(self) -> None:
         """Re-seed IK and the safety filter from the arm (after a scene reset)."""
@@ -255,14 +286,16 @@ class ControlLoop:
             source = "xr" if desired is not None else "none"
             if desired is None and self._gizmo_target is not None and self.allow_engage:
                 desired, age, source = self._gizmo_step_towards(self._gizmo_target), 0.0, "gizmo"
-            autopilot = self.autopilot
-            if autopilot is not None:
-                proposal = autopilot.propose(now, desired is not None)
-                if proposal is not None and desired is None:
-                    # Like the gizmo, a plan: fed on the way so only glitches count as jumps.
-                    desired = self._gizmo_step_towards(Pose.make(proposal[0], TOP_DOWN))
-                    gripper, age, source = proposal[1], proposal[2], "policy"
-                    self._gizmo_gripper = None  # a take-over keeps the policy's gripper
+            plan = self._plan
+            if plan is not None and desired is not None:
+                self._taken_over = plan.generation  # the operator drives: a take-over
+            elif (plan is not None and plan.pos is not None
+                  and plan.generation != self._taken_over):
+                # Like the gizmo, a plan: fed on the way so only glitches count as jumps.
+                desired = self._gizmo_step_towards(Pose.make(plan.pos, TOP_DOWN))
+                gripper, source = plan.gripper, "policy"
+                age = max(0.0, now - plan.stamp - plan.period)  # held past its period: stale
+                self._gizmo_gripper = None  # a take-over keeps the policy's gripper
             if not self.allow_engage:
                 self.clutch.release()
                 desired = None

@@ -77,7 +77,7 @@ class Dashboard:
         gated = self._gated  # motion input: the operator's only (see control_panel)
         self.gizmo = self.server.scene.add_transform_controls(
             "/target", scale=0.12, disable_rotations=True,
-            position=tuple(app.loop.safety.commanded.pos))
+            position=tuple(app.loop.commanded.pos))
         self.gizmo.on_update(self._on_gizmo)
 
         with gui.add_folder("Cameras"):
@@ -236,7 +236,7 @@ class Dashboard:
         else:
             self.view.send(poses)
         if not self._dragging:
-            target = self.app.loop.safety.commanded.pos
+            target = self.app.loop.commanded.pos
             if np.linalg.norm(np.array(self.gizmo.position) - target) > 1e-4:
                 self.gizmo.position = tuple(float(v) for v in target)
         self.scene_updates += 1

@@ -2,19 +2,19 @@
 
     camera rig snapshot ─► PolicyObservation ─► Policy (own thread, at policy.fps)
         └─ action queue: one [x, y, z, gripper] per policy period
-    ControlLoop tick (200 Hz) ─► runner.propose() ─► safety filter ─► IK ─► robot
+    runner ─► loop.set_plan(Plan) ─► ControlLoop tick (200 Hz) ─► safety filter ─► IK ─► robot
 
 The runner mirrors robograsp.evaluation.rollout.run_rollout in real time: every policy
 period it observes the newest snapshot; when the queue of planned actions is empty it plans
 a chunk; each action is held for one period. Inference runs on the runner's thread; the
-control loop only reads the current action (a few attributes under a small lock), so a slow
-policy lowers its own rate and never delays the loop, and an action older than one period
-plus the safety filter's `stale_after` holds the arm (the watchdog applies to policy output
-as to the headset).
+control loop is handed only the current action (a `Plan`: a few numbers, which cross to
+the loop's process through shared memory), so a slow policy lowers its own rate and never
+delays the loop, and an action older than one period plus the safety filter's `stale_after`
+holds the arm (the watchdog applies to policy output as to the headset).
 
-Take-over: when the headset clutch or the gizmo drives during a run, the runner switches to
-`operator` at once and policy output is ignored; releasing leaves it there (the arm holds)
-until `resume()`. The history keeps advancing meanwhile; resuming plans a fresh chunk.
+Take-over: when the headset clutch or the gizmo drives during a run, the loop stops
+following that plan on the same tick and the runner shows `operator`; releasing leaves it
+there (the arm holds) until `resume()`, which starts a new plan generation. The history keeps advancing meanwhile; resuming plans a fresh chunk.
 With `record`, the run is recorded as an episode with source="policy" and per-step human
 marks (/action_human).
 """
@@ -37,6 +37,7 @@ from robograsp.policies import checkpoint
 from robograsp.policies.policy import Policy, PolicyObservation
 from robograsp.sim.observe import Observation
 from robograsp.sim.scene import FRONT_CAMERA
+from teleop_app.control.loop import Plan
 from teleop_app.timing import FixedRate
 
 if TYPE_CHECKING:
@@ -95,7 +96,7 @@ class PolicyRunner:
 
     def __init__(self, app: TeleopApp) -> None:
         self.app = app
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # the state property syncs under it, from inside too
         self._state = "idle"
         self._action: _Action | None = None
         self._period = 0.1
@@ -104,6 +105,7 @@ class PolicyRunner:
         self._config: RunConfig | None = None
         self._outcome = "auto"  # what a recorded run is saved as (Stop's argument)
         self._queue_reset = False  # Resume: drop the plan made before the take-over
+        self._generation = 0  # of the plan handed to the loop; a resume starts a new one
         self.policy: Policy | None = None
         self.horizon: np.ndarray | None = None  # (H, A) the newest predicted horizon
         self.chunk: np.ndarray | None = None  # (n_action_steps, A) being executed
@@ -120,31 +122,37 @@ class PolicyRunner:
     # --- state --------------------------------------------------------------------------
     @property
     def state(self) -> str:
+        self._sync_takeover()
         return self._state
 
     @property
     def active(self) -> bool:
-        return self._state in ACTIVE
+        return self.state in ACTIVE
 
     def human_step(self) -> bool:
         """Recorder hook: is the operator in control right now (taken over)?"""
-        return self._state == "operator"
+        return self.state == "operator"
 
-    # --- the control loop's side (Autopilot) --------------------------------------------
-    def propose(self, now: float, human: bool) -> tuple[FloatArray, float, float] | None:
+    # --- the control loop's side --------------------------------------------------------
+    def _sync_takeover(self) -> None:
+        """The loop latches a take-over the tick it happens (it then ignores the plan);
+        this brings the run's state up to it whenever anyone looks."""
         with self._lock:
-            if self._state not in ("policy", "operator"):
-                return None
-            if human:
-                if self._state == "policy":
-                    self._state = "operator"
-                    self.takeovers += 1
-                return None
-            if self._state != "policy" or self._action is None:
-                return None
-            action = self._action
-        age = max(0.0, now - action.stamp - self._period)
-        return action.pos, action.gripper, age
+            if self._state == "policy" and self.app.loop.taken_over(self._generation):
+                self._state = "operator"
+                self._action = None
+                self.takeovers += 1
+
+    def _publish(self) -> None:
+        """Hand the loop the current action (call with the lock held)."""
+        action = self._action
+        if self._state not in ("policy", "operator"):
+            self.app.loop.set_plan(None)
+            return
+        self.app.loop.set_plan(Plan(
+            None if action is None else action.pos,
+            0.0 if action is None else action.gripper,
+            0.0 if action is None else action.stamp, self._period, self._generation))
 
     # --- lifecycle ----------------------------------------------------------------------
     def start(self, config: RunConfig) -> None:
@@ -179,14 +187,16 @@ class PolicyRunner:
     def resume(self) -> None:
         """Hand control back to the policy after a take-over (the operator's button)."""
         with self._lock:
+            self._sync_takeover()
             if self._state != "operator":
                 raise PolicyRunError(f"nothing to resume: the run is {self._state}")
-            loop = self.app.loop
-            if loop.clutch.engaged:
+            if self.app.loop.engaged:
                 raise PolicyRunError("release the headset clutch before resuming")
             self._queue_reset = True
             self._action = None
             self._state = "policy"
+            self._generation += 1
+            self._publish()
 
     def _finish_thread(self) -> None:
         thread = self._thread
@@ -213,7 +223,8 @@ class PolicyRunner:
                 recording = True
             with self._lock:
                 self._state = "policy"
-            app.loop.autopilot = self
+                self._generation += 1
+                self._publish()
             self._loop(policy, detector, config)
             with self._lock:
                 self._state = "stopped"
@@ -223,9 +234,9 @@ class PolicyRunner:
             self.error = f"policy run: {exc}"
             app.message = self.error
         finally:
-            app.loop.autopilot = None
             with self._lock:
                 self._action = None
+                self._publish()  # stopped or error: the loop forgets the plan
             if recording:
                 self._save(app)
 
@@ -252,6 +263,7 @@ class PolicyRunner:
                 continue
             last_stamp = snapshot.timestamp
             obs = self._observation(policy, snapshot, detector)
+            self._sync_takeover()
             if self._queue_reset or self._state == "operator":
                 queue.clear()
                 self._queue_reset = False
@@ -272,6 +284,7 @@ class PolicyRunner:
                     self._action = _Action(np.asarray(action[:3], dtype=np.float64),
                                            float(np.clip(action[3], 0.0, 1.0)),
                                            time.monotonic())
+                    self._publish()
                     self.policy_steps += 1
             rate.sleep()
 
@@ -333,7 +346,7 @@ class PolicyRunner:
     def status(self) -> dict[str, Any]:
         cfg = self._config
         return {
-            "state": self._state,
+            "state": self.state,
             "checkpoint": str(cfg.checkpoint) if cfg is not None else None,
             "policy": self.policy.kind if self.policy is not None else None,
             "box_source": self.box_source,

@@ -42,15 +42,21 @@ class XRInput:
         self._pressed = {BUTTON_A: False, BUTTON_B: False}
         self.rate = RateMeter()
         self.frames = 0
+        # Also handed every frame as it arrives (the control-loop process's slot writer).
+        self.on_frame: Callable[[ReceivedFrame], None] | None = None
 
     def push(self, frame: XRFrame, received: float | None = None, source: str = "") -> None:
         """source: the sending client; when it changes (another operator took the seat)
         buttons already held on the new headset are not taken as presses."""
         now = time.monotonic() if received is None else received
+        received_frame = ReceivedFrame(frame, now, source)
         with self._lock:
             new_source = self._latest is not None and self._latest.source != source
-            self._latest = ReceivedFrame(frame, now, source)
+            self._latest = received_frame
             self.frames += 1
+        on_frame = self.on_frame
+        if on_frame is not None:
+            on_frame(received_frame)
         self.rate.tick(now)
         controller = frame.controllers.get(self.hand)
         if controller is None:

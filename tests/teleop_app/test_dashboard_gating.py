@@ -5,6 +5,7 @@ viser would raise for the two tabs."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -51,8 +52,10 @@ def test_a_watcher_tab_cannot_move_the_gripper_or_change_the_task(
     assert app.seat.ignored == 2
 
     _user_sets(dash.gripper, 0.6, client_id=1)  # the operator's slider goes through
-    with app.loop._lock:  # noqa: SLF001 - reading the pending dashboard gripper
-        assert app.loop._gizmo_gripper == pytest.approx(0.6)  # noqa: SLF001
+    deadline = time.monotonic() + 1.0  # the loop commands it on its next tick
+    while app.loop.gripper != pytest.approx(0.6) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert app.loop.gripper == pytest.approx(0.6)
     app.seat.take("dashboard-2")
     _user_sets(dash.task_dd, "pick_cup", client_id=2)  # now tab 2 is the operator
     assert app.robot.twin.task.name == "pick_cup"

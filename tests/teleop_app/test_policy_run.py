@@ -96,7 +96,8 @@ def test_a_policy_run_is_recorded_with_source_policy_inside_the_workspace(
     horizon = app.runner.horizon
     assert horizon is not None and horizon.shape[1] == 4
     path = app.runner.stop()
-    assert app.runner.state == "stopped" and app.loop.autopilot is None
+    assert app.runner.state == "stopped"
+    wait_for(lambda: app.status()["source"] == "none", 1.0, "the loop to drop the plan")
     assert path is not None and path.exists(), app.runner.error
     assert check_episode(path) == []
     lo = np.asarray(app.safety_config.workspace_min)
@@ -133,7 +134,7 @@ def test_take_over_by_the_clutch_and_resume(app: TeleopApp, quick_run: Path) -> 
         with pytest.raises(PolicyRunError, match="release the headset clutch"):
             app.runner.resume()
         headset.squeeze = 0.0  # released: control does not go back by itself
-        wait_for(lambda: not app.loop.clutch.engaged, 1.0, "the release")
+        wait_for(lambda: not app.loop.engaged, 1.0, "the release")
         time.sleep(0.8)
         assert app.runner.state == "operator" and app.runner.policy_steps == steps
         assert np.linalg.norm(_commanded(app) - held) < 1e-6

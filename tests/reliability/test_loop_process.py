@@ -1,0 +1,111 @@
+"""The control loop in a process of its own (teleop_app/control/process.py): a thread that
+holds the app's GIL cannot cost it a tick, a dead loop leaves the arm holding and says so,
+and a killed app takes its loop process with it. Real processes, real signals, the twin."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from teleop_app.control.process import LoopProcess, LoopProcessError
+from tests.reliability.apps import AppProcess
+from tests.teleop_app.conftest import start_app
+
+BACKTRACK = re.compile(r"(a+)+$")
+
+
+def _hold_the_gil(at_least: float) -> float:
+    """One call into CPython's regex engine, which never releases the GIL, lasting at least
+    `at_least` [s] (the subject grows until it does); returns how long it held it."""
+    n = 16
+    while True:
+        start = time.perf_counter()
+        BACKTRACK.match("a" * n + "b")
+        held = time.perf_counter() - start
+        if held >= at_least:
+            return held
+        n += 1
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state not in ("Z", "X")  # a zombie has exited; only its parent's wait is left
+
+
+def _wait(condition, timeout: float, what: str) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.02)
+
+
+@pytest.mark.parametrize("loop_process", [True, False], ids=["own process", "app thread"])
+def test_a_thread_holding_the_apps_gil_costs_the_loop_no_tick_only_in_its_own_process(
+        tmp_path: Path, loop_process: bool) -> None:
+    app = start_app(tmp_path, loop_process=loop_process)
+    try:
+        assert isinstance(app.loop, LoopProcess) == loop_process
+        time.sleep(0.5)  # past start-up
+        before = app.loop.status().skipped_slots
+        held = _hold_the_gil(0.15)  # shorter than the arm state's 0.5 s stale limit
+        time.sleep(0.2)  # the loop reports its counters every few ticks
+        skipped = app.loop.status().skipped_slots - before
+        period = 1.0 / app.cfg.control_hz
+        if loop_process:
+            assert skipped <= 2, f"{skipped} ticks lost while the app's GIL was held {held:.2f} s"
+            assert app.status()["loop_hz"] > 0.9 * app.cfg.control_hz
+        else:  # the control case: the same hold stops a loop that shares the GIL
+            assert skipped >= 0.5 * held / period, (skipped, held)
+    finally:
+        app.stop()
+    if loop_process:
+        assert isinstance(app.loop, LoopProcess) and app.loop.pid is not None
+        _wait(lambda: not _running(app.loop.pid), 3.0, "the loop process to exit with the app")
+
+
+def test_a_killed_loop_process_leaves_the_arm_holding_and_the_status_says_so(
+        tmp_path: Path) -> None:
+    app = start_app(tmp_path)
+    try:
+        assert isinstance(app.loop, LoopProcess) and app.loop.pid is not None
+        assert app.loop.pid != os.getpid()
+        goal = np.array(app.status()["ee_pos"]) + [0.04, 0.0, 0.0]
+        app.loop.set_gizmo_target(goal)
+        _wait(lambda: np.linalg.norm(np.array(app.status()["ee_pos"]) - goal) < 0.002, 5.0,
+              "the arm at the gizmo")
+        os.kill(app.loop.pid, signal.SIGKILL)
+        _wait(lambda: app.status()["safety_state"].startswith("control process exited"), 2.0,
+              "the status to report the dead loop")
+        with pytest.raises(LoopProcessError, match="control process exited"):
+            app.loop.set_gizmo_target(goal + [0.05, 0.0, 0.0])
+        time.sleep(0.5)
+        settled = np.array(app.status()["ee_pos"])
+        time.sleep(0.5)
+        s = app.status()  # the app still serves, and the arm holds the last target
+        assert np.linalg.norm(np.array(s["ee_pos"]) - goal) < 2e-3
+        assert np.linalg.norm(np.array(s["ee_pos"]) - settled) < 5e-4
+        assert s["loop_hz"] == 0.0
+    finally:
+        app.stop()
+
+
+def test_kill_9_of_the_app_ends_its_loop_process(tmp_path: Path) -> None:
+    app = AppProcess(tmp_path, tmp_path / "rec")
+    try:
+        pid = app.status()["loop_pid"]
+        assert isinstance(pid, int) and pid != app.pid and _running(pid)
+    finally:
+        app.kill()
+    # The loop reads EOF on its command pipe as soon as the app's end closes.
+    _wait(lambda: not _running(pid), 5.0, f"loop process {pid} to exit after the app's kill")
