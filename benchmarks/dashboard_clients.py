@@ -7,8 +7,9 @@ doing real work; each tab renders the twin in 3D (SwiftShader) and both camera f
 After the tabs have loaded, /api/status is sampled every second for `--seconds`: loop rate,
 tick lateness p99 and pose -> command latency p99. Meanwhile a reference thread alone in
 its own process (benchmarks/rt_probe.py, same rate and priority) counts its own late
-wake-ups: what the machine, not the app, costs a real-time thread. Prints a markdown table
-and one JSON line.
+wake-ups: what the machine, not the app, costs a real-time thread. The loop runs in its own
+process (the app's default); `--loop-in-process` measures it as a thread of the app, as it
+was before. Prints a markdown table and one JSON line.
 """
 
 from __future__ import annotations
@@ -154,18 +155,20 @@ def run(seconds: float, nice: int = 0, loop_priority: int = 10,
 
 
 def markdown(results: dict[str, Any]) -> str:
-    lines = [("| dashboard tabs | app CPU (of one core) | loop rate median (min) | "
-              "tick lateness p99 | tick work p99 | skipped slots | reference thread late | "
-              "pose → command p99 | pose rate |"),
-             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = [("| dashboard tabs | app CPU (of one core) | loop process CPU | "
+              "loop rate median (min) | tick lateness p99 | tick work p99 | skipped slots | "
+              "reference thread late | pose → command p99 | loop → robot p99 | pose rate |"),
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for n, r in results.items():
         if not isinstance(r, dict):
             continue
-        lines.append(f"| {n} | {r['app_cpu_percent']:.0f} % | {r['loop_hz_median']:.0f} Hz "
+        lines.append(f"| {n} | {r['app_cpu_percent']:.0f} % | "
+                     f"{r['loop_process_cpu_percent']:.0f} % | {r['loop_hz_median']:.0f} Hz "
                      f"({r['loop_hz_min']:.0f}) | {r['jitter_ms_p99_median']:.2f} ms | "
                      f"{r['tick_ms_p99_median']:.2f} ms | {r['skipped_slots_per_s']:.1f}/s | "
                      f"{r['reference_late_per_s']:.2f}/s | "
-                     f"{r['latency_ms_p99_median']:.2f} ms | {r['pose_hz_median']:.0f} Hz |")
+                     f"{r['latency_ms_p99_median']:.2f} ms | {r['link_ms_p99_median']:.2f} ms | "
+                     f"{r['pose_hz_median']:.0f} Hz |")
     return "\n".join(lines)
 
 

@@ -48,7 +48,6 @@ class ChildConfig:
     """Everything the child builds its loop from (picklable: it crosses to the process)."""
 
     robot: str  # robot spec, built-in name or YAML path
-    n_joints: int
     hand: str
     safety: SafetyConfig
     loop: LoopConfig

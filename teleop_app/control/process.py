@@ -69,7 +69,7 @@ class LoopProcess:
             "command": self._command_layout.size, "plan": shared.PLAN.size,
             "status": shared.STATUS.size})
         self._slots = self._table.slots
-        self._child_config = ChildConfig(robot_name, n, xr.hand, safety, self.config,
+        self._child_config = ChildConfig(robot_name, xr.hand, safety, self.config,
                                          self._table.sizes)
         self._process: subprocess.Popen[bytes] | None = None
         self._conn: Connection | None = None

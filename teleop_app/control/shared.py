@@ -1,10 +1,12 @@
 """Shared-memory slots between the app and its control-loop process.
 
-All slots live in one memfd that the child maps too. Each slot is a fixed row of float64 with one writer, guarded by a sequence lock: the writer
-makes the counter odd, writes, makes it even; a reader copies and retries if the counter
-moved or was odd. Neither side ever waits for the other, so a stalled app cannot stall
-the loop (and the loop's readers see a stale stamp instead, which its watchdogs act on).
-The stores are plain memcpy; x86 keeps them in program order, which the lock relies on.
+All slots live in one memfd that both processes map. Each slot is a fixed row of float64
+with one writer, guarded by a sequence lock: the writer makes the counter odd, writes,
+makes it even; a reader copies and retries if the counter moved or was odd. Neither side
+ever waits for the other, so a stalled app cannot stall the loop (the loop sees a stale
+stamp instead, which its watchdogs act on). Python cannot issue memory barriers: x86 keeps
+the stores in program order, a weakly ordered CPU (ARM) need not, so each row also carries
+a CRC of its values and a copy that does not match it is retried too.
 
 The layouts below are the contract between teleop_app/control/process.py and its child.
 """
@@ -14,6 +16,7 @@ from __future__ import annotations
 import mmap
 import os
 import threading
+import zlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,14 +32,18 @@ class Slot:
 
     def __init__(self, buffer: Any, offset: int, size: int) -> None:
         self.size = size
-        self._a = np.frombuffer(buffer, dtype=np.float64, count=size + 1, offset=offset)
+        # [0] sequence counter, [1 : size + 1] the values, [size + 1] their CRC-32
+        self._a = np.frombuffer(buffer, dtype=np.float64, count=size + 2, offset=offset)
         self._writing = threading.Lock()  # one writer at a time within a process
 
     def write(self, values: FloatArray) -> None:
+        row = np.asarray(values, dtype=np.float64)
+        crc = float(zlib.crc32(row.tobytes()))
         a = self._a
         with self._writing:
             a[0] += 1.0  # odd: a write is under way
-            a[1:] = values
+            a[1:-1] = row
+            a[-1] = crc
             a[0] += 1.0
 
     def read(self) -> FloatArray | None:
@@ -49,8 +56,8 @@ class Slot:
                 return None
             if int(before) % 2 == 0:
                 copy = a[1:].copy()
-                if a[0] == before:
-                    return copy
+                if a[0] == before and zlib.crc32(copy[:-1].tobytes()) == copy[-1]:
+                    return copy[:-1]
         return None
 
     @property
@@ -59,24 +66,28 @@ class Slot:
         return float(self._a[0])
 
 
+def _bytes(size: int) -> int:
+    return 8 * (size + 2)
+
+
 class SlotTable:
     """Named slots in one anonymous shared file (a memfd), passed to the child as an fd."""
 
     def __init__(self, fd: int, sizes: dict[str, int]) -> None:
         self.fd = fd
         self.sizes = dict(sizes)
-        total = sum(8 * (n + 1) for n in sizes.values())
+        total = sum(_bytes(n) for n in sizes.values())
         self._map = mmap.mmap(fd, total)
         self.slots: dict[str, Slot] = {}
         offset = 0
         for name, n in sizes.items():
             self.slots[name] = Slot(self._map, offset, n)
-            offset += 8 * (n + 1)
+            offset += _bytes(n)
 
     @staticmethod
     def create(sizes: dict[str, int]) -> SlotTable:
         fd = os.memfd_create("robograsp-loop")  # zero-filled: nothing written yet
-        os.ftruncate(fd, sum(8 * (n + 1) for n in sizes.values()))
+        os.ftruncate(fd, sum(_bytes(n) for n in sizes.values()))
         return SlotTable(fd, sizes)
 
     def __getitem__(self, name: str) -> Slot:

@@ -14,7 +14,8 @@ holds the arm (the watchdog applies to policy output as to the headset).
 
 Take-over: when the headset clutch or the gizmo drives during a run, the loop stops
 following that plan on the same tick and the runner shows `operator`; releasing leaves it
-there (the arm holds) until `resume()`, which starts a new plan generation. The history keeps advancing meanwhile; resuming plans a fresh chunk.
+there (the arm holds) until `resume()`, which starts a new plan generation. The history
+keeps advancing meanwhile; resuming plans a fresh chunk.
 With `record`, the run is recorded as an episode with source="policy" and per-step human
 marks (/action_human).
 """

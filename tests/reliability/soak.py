@@ -6,7 +6,8 @@ What runs: the real app in its own process (two twin cameras at 30 fps, the live
 detector, dashboard on) and, in this process, a headset over the real WebSocket: XR frames
 at 120 Hz with the clutch held on a slow circle, so every frame moves the arm, and the
 recording key pressed every `--episode-seconds` (stop + save, start the next). Every
-`--sample-seconds` it reads the app's RSS (its writer process included) and /api/status.
+`--sample-seconds` it reads the RSS of the app and its writer and loop processes, and
+/api/status.
 
 At the end: every saved episode must pass `robograsp dataset check`, no frame may have been
 dropped, and RSS after the warm-up must stay flat within 5 %. Writes soak.json (samples,
@@ -227,7 +228,7 @@ def plot(result: dict[str, Any], path: Path) -> None:
     t = np.array([s["t"] for s in samples]) / 60.0
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     ax1.plot(t, [s["rss_mb"] for s in samples], color="tab:blue")
-    ax1.set_ylabel("RSS, app + writer [MB]")
+    ax1.set_ylabel("RSS, app + writer + loop [MB]")
     head = result["summary"]["rss_mb_settled_start"]
     ax1.axhspan(head * (1 - RSS_TOLERANCE), head * (1 + RSS_TOLERANCE), color="tab:blue",
                 alpha=0.1, label="±5 % of the settled RSS")
