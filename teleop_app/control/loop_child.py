@@ -138,6 +138,7 @@ class ChildLoop(ControlLoop):
         self._plan_slot, self._status_slot = plan, status
         self._plan_version = -1.0
         self._stats: LoopStatus | None = None
+        self._reports = 0  # ticks reported (`ticks` stands still while the arm is offline)
 
     def tick(self, dt: float, now: float | None = None) -> None:
         self._read_plan()
@@ -167,8 +168,9 @@ class ChildLoop(ControlLoop):
                            p.scalar(row, "period"), int(p.scalar(row, "generation"))))
 
     def _write_status(self) -> None:
-        if self._stats is None or self.ticks % STATS_EVERY == 0:
+        if self._reports % STATS_EVERY == 0 or self._stats is None:
             self._stats = self.status()
+        self._reports += 1
         stats = self._stats
         with self._lock:
             commanded, gripper, engaged = self.safety.commanded, self.gripper, self.clutch.engaged
@@ -239,11 +241,15 @@ def _serve(loop: ChildLoop, conn: Connection) -> None:
         name, args = message[0], message[1:]
         if name == "stop":
             return
-        if name == "resync":
-            loop.resync_to(int(args[0]))
-            conn.send(("resynced", int(args[0])))
-        elif name in handlers:
-            handlers[name](*args)
+        try:
+            if name == "resync":
+                loop.resync_to(int(args[0]))
+                conn.send(("resynced", int(args[0])))
+            elif name in handlers:
+                handlers[name](*args)
+        except Exception:  # noqa: BLE001 - one bad request must not end the loop
+            print(f"control loop: request {name!r} failed:\n{traceback.format_exc()}",
+                  file=sys.stderr, flush=True)
 
 
 if __name__ == "__main__":

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from robograsp.control.ee_controller import TOP_DOWN
-from robograsp.errors import RoboGraspError
+from robograsp.errors import ConfigError, RoboGraspError
 from robograsp.geometry import FloatArray, Pose
 from teleop_app.control import shared
 from teleop_app.control.loop import LoopConfig, LoopStatus, Plan, set_realtime
@@ -61,7 +61,6 @@ class LoopProcess:
         self.xr = xr
         self.config = config or LoopConfig()
         n = len(robot.spec.arm_joints)
-        self._n = n
         self._state_layout = shared.arm_state_layout(n)
         self._command_layout = shared.arm_command_layout(n)
         self._table = shared.SlotTable.create({
@@ -107,16 +106,23 @@ class LoopProcess:
             os.close(wake_write)
         self._conn, self._wake_fd = Connection(ours.detach()), wake_read
         self._table.close_fd()
-        self._conn.send(self._child_config)
-        reply = self._reply(START_TIMEOUT, "start")
+        # The link runs from now on: the arm state stays fresh while the child starts, so
+        # its loop comes up with the arm ready (a stale one would make it drop the first
+        # gizmo target as it re-seeds).
+        self._running.set()
+        self._link = threading.Thread(target=self._run_link, name="loop-link", daemon=True)
+        self._link.start()
+        try:
+            self._conn.send(self._child_config)
+            reply = self._reply(START_TIMEOUT, "start")
+        except (LoopProcessError, OSError):
+            self.stop()  # never leave a half-started loop behind
+            raise
         if reply[0] != "started":
             self.stop()
             raise LoopProcessError(f"the control-loop process failed to start:\n{reply[1]}")
         self.scheduling, self.pid = str(reply[1]), int(reply[2])
         self.xr.on_frame = self._write_xr
-        self._running.set()
-        self._link = threading.Thread(target=self._run_link, name="loop-link", daemon=True)
-        self._link.start()
 
     def stop(self) -> None:
         self.xr.on_frame = None
@@ -147,16 +153,16 @@ class LoopProcess:
 
     # --- inputs (ControlLoop's methods) -------------------------------------------------
     def set_gizmo_target(self, position: FloatArray) -> None:
-        self._send("gizmo", np.asarray(position, dtype=np.float64).tolist())
+        self._send("gizmo", _finite(position, 3, "gizmo target"))
 
     def jog(self, delta: FloatArray) -> None:
-        self._send("jog", np.asarray(delta, dtype=np.float64).tolist())
+        self._send("jog", _finite(delta, 3, "jog"))
 
     def nudge_gripper(self, delta: float) -> None:
-        self._send("nudge_gripper", float(delta))
+        self._send("nudge_gripper", _finite([delta], 1, "gripper nudge")[0])
 
     def set_gripper(self, value: float) -> None:
-        self._send("gripper", float(value))
+        self._send("gripper", _finite([value], 1, "gripper")[0])
 
     def calibrate_from_head(self) -> bool:
         latest = self.xr.latest()
@@ -335,6 +341,18 @@ class LoopProcess:
     def _lost(self) -> None:
         code = self._process.poll() if self._process is not None else None
         self.failure = f"control process exited (code {code}): the arm holds"
+
+
+def _finite(values: object, n: int, what: str) -> list[float]:
+    """Checked here, so a bad input raises in the caller and never reaches the loop."""
+    try:
+        array = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        array = np.full(n + 1, np.nan)  # not numbers: refused below, like a wrong length
+    if array.shape != (n,) or not np.all(np.isfinite(array)):
+        wanted = "a finite number" if n == 1 else f"{n} finite values"
+        raise ConfigError(f"{what} must be {wanted}, got {values!r}")
+    return [float(v) for v in array]
 
 
 def _name(names: tuple[str, ...], index: float) -> str:

@@ -23,6 +23,7 @@ import asyncio
 import json
 import math
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -39,6 +40,7 @@ from robograsp.data.reader import EpisodeReader
 from tests.reliability.apps import AppProcess
 
 RSS_TOLERANCE = 0.05  # flat within 5 % after the warm-up
+REFERENCE_STALL_MS = 10.0  # a reference wake-up this late is listed with its time
 
 
 @dataclass(frozen=True)
@@ -108,6 +110,12 @@ class Soak:
         self.sent = 0
         self.late_sends = 0  # pose frames this driver sent more than one period late
         self.toggles: list[float] = []
+        self._t0 = time.monotonic()
+
+    @property
+    def t0(self) -> float:
+        """time.monotonic() at the start of the run (t = 0 of samples and toggles)."""
+        return self._t0
 
     async def run(self) -> None:
         url = f"{self.app.base}/ws?client=headset"
@@ -242,10 +250,15 @@ def plot(result: dict[str, Any], path: Path) -> None:
              label="loop rate")
     ax3.set_ylabel("loop rate [Hz]")
     ax3.set_ylim(0, 250)
-    lines = ax2.get_legend_handles_labels()[0] + ax3.get_legend_handles_labels()[0]
-    ax2.legend(lines, [ln.get_label() for ln in lines], loc="upper right", fontsize=8)
     for x in result["toggles"][1::2]:  # saves
         ax1.axvline(x / 60.0, color="k", alpha=0.08)
+    stalls = result.get("reference", {}).get("stalls", [])
+    if stalls:
+        st = np.array(stalls)
+        ax2.plot(st[:, 0] / 60.0, st[:, 1], "rv", markersize=4,
+                 label=f"reference thread stalls > {REFERENCE_STALL_MS:.0f} ms")
+    lines = ax2.get_legend_handles_labels()[0] + ax3.get_legend_handles_labels()[0]
+    ax2.legend(lines, [ln.get_label() for ln in lines], loc="upper right", fontsize=8)
     s = result["summary"]
     fig.suptitle(f"soak: {s['minutes']:.0f} min, {s['episodes_saved']} episodes, "
                  f"{s['dropped_frames']} dropped frames, RSS growth "
@@ -253,6 +266,27 @@ def plot(result: dict[str, Any], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _start_reference(seconds: float) -> subprocess.Popen[str]:
+    """benchmarks/rt_probe.py over the whole run: a thread alone in its own process at the
+    loop's rate and priority. A stall it sees too is the machine's, not the app's."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "benchmarks.rt_probe", "--seconds", str(seconds + 5.0),
+         "--priority", "10", "--stall-ms", str(REFERENCE_STALL_MS)],
+        stdout=subprocess.PIPE, text=True, cwd=Path(__file__).resolve().parents[2])
+
+
+def _reference_stalls(probe: subprocess.Popen[str], soak: Soak) -> dict[str, Any]:
+    try:
+        out, _ = probe.communicate(timeout=60.0)
+        data = json.loads(out)
+    except (subprocess.TimeoutExpired, json.JSONDecodeError) as exc:
+        probe.kill()
+        return {"error": str(exc), "stalls": []}
+    # The probe stamps with time.monotonic(), system-wide: onto the soak's time axis.
+    data["stalls"] = [[t - soak.t0, late] for t, late in data["stalls"]]
+    return data
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -274,12 +308,15 @@ def main(argv: list[str] | None = None) -> int:
                      a.warmup_seconds, a.detector, a.out, a.task)
     cfg.out.mkdir(parents=True, exist_ok=True)
     detector = cfg.detector or build_detector(Path(tempfile.mkdtemp(dir=cfg.out)), cfg.task)
-    recordings = cfg.out / "recordings"
+    # A folder per run: the checks count this run's episodes only, and an earlier run's
+    # recordings are never touched.
+    recordings = cfg.out / f"recordings-{time.strftime('%Y%m%d-%H%M%S')}"
     app = AppProcess(cfg.out, recordings, fps=cfg.fps,
                      extra_args=("--detector", str(detector), "--task", cfg.task))
     print(f"soak: {cfg.minutes} min, app pid {app.pid}, recording to {recordings}",
           flush=True)
     soak = Soak(cfg, app)
+    probe = _start_reference(cfg.minutes * 60.0)
     try:
         asyncio.run(soak.run())
         time.sleep(2.0)  # the last save
@@ -287,6 +324,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         app.kill()
     result = summarise(cfg, soak, recordings)
+    result["reference"] = _reference_stalls(probe, soak)
+    result["summary"]["reference_stalls"] = len(result["reference"]["stalls"])
     result["summary"]["app_exit_code"] = code
     result["machine"] = {"cpus": os.cpu_count(), "loadavg": os.getloadavg(),
                          "python": sys.version.split()[0]}

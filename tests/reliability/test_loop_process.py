@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from robograsp.errors import ConfigError
 from teleop_app.control.process import LoopProcess, LoopProcessError
 from tests.reliability.apps import AppProcess
 from tests.teleop_app.conftest import start_app
@@ -109,3 +110,21 @@ def test_kill_9_of_the_app_ends_its_loop_process(tmp_path: Path) -> None:
         app.kill()
     # The loop reads EOF on its command pipe as soon as the app's end closes.
     _wait(lambda: not _running(pid), 5.0, f"loop process {pid} to exit after the app's kill")
+
+
+def test_bad_dashboard_input_is_refused_in_the_caller_and_the_loop_goes_on(
+        tmp_path: Path) -> None:
+    app = start_app(tmp_path)
+    try:
+        for bad in ([float("nan"), 0.0, 0.3], [0.4, 0.0], "up"):
+            with pytest.raises(ConfigError, match="gizmo target must be 3 finite values"):
+                app.loop.set_gizmo_target(bad)  # type: ignore[arg-type]
+        with pytest.raises(ConfigError, match="gripper must be a finite number"):
+            app.loop.set_gripper(float("inf"))
+        goal = np.array(app.status()["ee_pos"]) + [0.0, 0.03, 0.0]
+        app.loop.set_gizmo_target(goal)  # a good one after them still drives the arm
+        _wait(lambda: np.linalg.norm(np.array(app.status()["ee_pos"]) - goal) < 0.002, 5.0,
+              "the arm at the gizmo")
+        assert app.loop.alive
+    finally:
+        app.stop()

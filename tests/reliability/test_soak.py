@@ -37,4 +37,7 @@ def test_a_short_soak_records_every_episode_and_reports(tmp_path: Path,
     full = [e for e in result["episodes"] if e["seconds"] > 6]
     assert len(full) == 3 and all(e["frames"] > 8 * 30 * 0.8 for e in full), full
     assert len(result["samples"]) >= 10 and summary["detector_hz_median"] > 0
+    # The reference thread ran over the whole run, beside the app (its stalls are listed).
+    reference = result["reference"]
+    assert reference["wakeups"] > 0.8 * 30 * 200 and isinstance(reference["stalls"], list)
     assert (out / "soak.png").stat().st_size > 10_000
