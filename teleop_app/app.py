@@ -300,11 +300,15 @@ class TeleopApp:
 
     def _on_key(self, press: KeyPress) -> None:
         action, arg = KEYMAP[press.key]
-        if action == "jog":
-            self.loop.jog(np.array(arg))
-        elif action == "gripper":
-            self.loop.nudge_gripper(arg[0])
-        elif action == "record":
+        try:
+            if action == "jog":
+                self.loop.jog(np.array(arg))
+            elif action == "gripper":
+                self.loop.nudge_gripper(arg[0])
+        except RoboGraspError as exc:  # a dead loop process: shown, the page stays connected
+            self.message = f"error: {exc}"
+            return
+        if action == "record":
             self.toggle_recording()
         elif action == "discard":
             self.discard()

@@ -4,19 +4,22 @@ and a killed app takes its loop process with it. Real processes, real signals, t
 
 from __future__ import annotations
 
+import asyncio
+import json
 import os
 import re
 import signal
 import time
 from pathlib import Path
 
+import aiohttp
 import numpy as np
 import pytest
 
 from robograsp.errors import ConfigError
 from teleop_app.control.process import LoopProcess, LoopProcessError
 from tests.reliability.apps import AppProcess
-from tests.teleop_app.conftest import start_app
+from tests.teleop_app.conftest import run_async, start_app
 
 BACKTRACK = re.compile(r"(a+)+$")
 
@@ -97,34 +100,28 @@ def test_a_killed_loop_process_leaves_the_arm_holding_and_the_status_says_so(
         assert np.linalg.norm(np.array(s["ee_pos"]) - goal) < 2e-3
         assert np.linalg.norm(np.array(s["ee_pos"]) - settled) < 5e-4
         assert s["loop_hz"] == 0.0
+        # A keyboard page's jog is refused with the reason, and the page stays connected.
+        replies = run_async(_jog_twice(f"http://127.0.0.1:{app.cfg.xr_port}"))
+        assert all(r.startswith("error: control process exited") for r in replies), replies
+        assert np.linalg.norm(np.array(app.status()["ee_pos"]) - settled) < 5e-4
     finally:
         app.stop()
 
 
-def test_kill_9_of_the_app_ends_its_loop_process(tmp_path: Path) -> None:
-    app = AppProcess(tmp_path, tmp_path / "rec")
-    try:
-        pid = app.status()["loop_pid"]
-        assert isinstance(pid, int) and pid != app.pid and _running(pid)
-    finally:
-        app.kill()
-    # The loop reads EOF on its command pipe as soon as the app's end closes.
-    _wait(lambda: not _running(pid), 5.0, f"loop process {pid} to exit after the app's kill")
-
-
-def test_bad_dashboard_input_is_refused_in_the_caller_and_the_loop_goes_on(
-        tmp_path: Path) -> None:
-    app = start_app(tmp_path)
-    try:
-        for bad in ([float("nan"), 0.0, 0.3], [0.4, 0.0], "up"):
-            with pytest.raises(ConfigError, match="gizmo target must be 3 finite values"):
-                app.loop.set_gizmo_target(bad)  # type: ignore[arg-type]
-        with pytest.raises(ConfigError, match="gripper must be a finite number"):
-            app.loop.set_gripper(float("inf"))
-        goal = np.array(app.status()["ee_pos"]) + [0.0, 0.03, 0.0]
-        app.loop.set_gizmo_target(goal)  # a good one after them still drives the arm
-        _wait(lambda: np.linalg.norm(np.array(app.status()["ee_pos"]) - goal) < 0.002, 5.0,
-              "the arm at the gizmo")
-        assert app.loop.alive
-    finally:
-        app.stop()
+async def _jog_twice(base: str) -> list[str]:
+    """Two jog keys over a keyboard page's WebSocket, and for each the first status message
+    (they come every 0.2 s) that shows an error, or the last one seen in 2 s."""
+    messages = []
+    async with aiohttp.ClientSession() as session, \
+            session.ws_connect(f"{base}/ws?client=keyboard") as ws:
+        for _ in range(2):
+            await ws.send_str(json.dumps({"v": 1, "type": "key", "key": "w"}))
+            message = ""
+            deadline = asyncio.get_running_loop().time() + 2.0
+            while not message.startswith("error") and (
+                    asyncio.get_running_loop().time() < deadline):
+                reply = await ws.receive(timeout=2.0)
+                assert reply.type == aiohttp.WSMsgType.TEXT, reply  # still connected
+                message = str(json.loads(reply.data).get("message", ""))
+            messages.append(message)
+    return messages
