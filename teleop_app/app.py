@@ -27,8 +27,8 @@ import zenoh
 from robograsp.bus.session import open_session
 from robograsp.collect import ACTION_LAYOUT
 from robograsp.control.ik import IKController
-from robograsp.detection.detector import GraspDetector
 from robograsp.data.meta import CameraInfo, EpisodeMeta
+from robograsp.detection.detector import GraspDetector
 from robograsp.errors import RoboGraspError
 from robograsp.sim.observe import Observation
 from robograsp.sim.robot_spec import load_robot_spec
@@ -38,10 +38,10 @@ from teleop_app.cameras.base import CameraRig
 from teleop_app.cameras.sim import SimCameraRig
 from teleop_app.cameras.zenoh_rig import ZenohCameraRig
 from teleop_app.config import AppConfig
-from teleop_app.jobs.api import JobsAPI
-from teleop_app.jobs.manager import JobManager
 from teleop_app.control.loop import ControlLoop, LoopConfig
 from teleop_app.control.process import LoopProcess
+from teleop_app.jobs.api import JobsAPI
+from teleop_app.jobs.manager import JobManager
 from teleop_app.perception.live_detector import LiveDetector
 from teleop_app.perception.prompt import PromptBox
 from teleop_app.policy_run.runner import PolicyRunner
@@ -50,8 +50,8 @@ from teleop_app.recording.recovery import quarantine_abandoned
 from teleop_app.robots.sim import SimRobot
 from teleop_app.robots.zenoh_robot import ZenohRobot
 from teleop_app.security import AccessPolicy
-from teleop_app.server.dashboard_proxy import DashboardProxy
 from teleop_app.server.certs import ensure_certificate, lan_ip
+from teleop_app.server.dashboard_proxy import DashboardProxy
 from teleop_app.server.xr_server import XRServer, make_ssl_context
 from teleop_app.teleop.keyboard import KEYMAP, KeyPress
 from teleop_app.teleop.operator import OperatorSeat

@@ -61,11 +61,17 @@ def test_a_thread_holding_the_apps_gil_costs_the_loop_no_tick_only_in_its_own_pr
     try:
         assert isinstance(app.loop, LoopProcess) == loop_process
         time.sleep(0.5)  # past start-up
-        before = app.loop.status().skipped_slots
-        held = _hold_the_gil(0.15)  # shorter than the arm state's 0.5 s stale limit
-        time.sleep(0.2)  # the loop reports its counters every few ticks
-        skipped = app.loop.status().skipped_slots - before
         period = 1.0 / app.cfg.control_hz
+        # This VM stops every thread for up to ~100 ms once every two minutes, whatever
+        # process it is in (docs/reliability.md). If that lands in the window, it is the
+        # machine's: a second try tells it apart (two in a row would take minutes).
+        for _ in range(2):
+            before = app.loop.status().skipped_slots
+            held = _hold_the_gil(0.15)  # shorter than the arm state's 0.5 s stale limit
+            time.sleep(0.2)  # the loop reports its counters every few ticks
+            skipped = app.loop.status().skipped_slots - before
+            if not loop_process or skipped <= 2:
+                break
         if loop_process:
             assert skipped <= 2, f"{skipped} ticks lost while the app's GIL was held {held:.2f} s"
             assert app.status()["loop_hz"] > 0.9 * app.cfg.control_hz
@@ -125,3 +131,32 @@ async def _jog_twice(base: str) -> list[str]:
                 message = str(json.loads(reply.data).get("message", ""))
             messages.append(message)
     return messages
+
+
+def test_kill_9_of_the_app_ends_its_loop_process(tmp_path: Path) -> None:
+    app = AppProcess(tmp_path, tmp_path / "rec")
+    try:
+        pid = app.status()["loop_pid"]
+        assert isinstance(pid, int) and pid != app.pid and _running(pid)
+    finally:
+        app.kill()
+    # The loop reads EOF on its command pipe as soon as the app's end closes.
+    _wait(lambda: not _running(pid), 5.0, f"loop process {pid} to exit after the app's kill")
+
+
+def test_bad_dashboard_input_is_refused_in_the_caller_and_the_loop_goes_on(
+        tmp_path: Path) -> None:
+    app = start_app(tmp_path)
+    try:
+        for bad in ([float("nan"), 0.0, 0.3], [0.4, 0.0], "up"):
+            with pytest.raises(ConfigError, match="gizmo target must be 3 finite values"):
+                app.loop.set_gizmo_target(bad)  # type: ignore[arg-type]
+        with pytest.raises(ConfigError, match="gripper must be a finite number"):
+            app.loop.set_gripper(float("inf"))
+        goal = np.array(app.status()["ee_pos"]) + [0.0, 0.03, 0.0]
+        app.loop.set_gizmo_target(goal)  # a good one after them still drives the arm
+        _wait(lambda: np.linalg.norm(np.array(app.status()["ee_pos"]) - goal) < 0.002, 5.0,
+              "the arm at the gizmo")
+        assert app.loop.alive
+    finally:
+        app.stop()

@@ -14,8 +14,14 @@ from robograsp.control.ik import IKController
 from robograsp.sim.robot_spec import load_robot_spec
 from teleop_app.control import shared
 from teleop_app.control.loop import LoopConfig
-from teleop_app.control.loop_child import SAFETY_STATES, SOURCES, STATE_STALE_AFTER, \
-    ChildLoop, SlotRobot, SlotXRInput
+from teleop_app.control.loop_child import (
+    SAFETY_STATES,
+    SOURCES,
+    STATE_STALE_AFTER,
+    ChildLoop,
+    SlotRobot,
+    SlotXRInput,
+)
 from teleop_app.robots.sim import SimRobot
 from teleop_app.teleop.safety import SafetyConfig
 

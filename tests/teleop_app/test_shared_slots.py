@@ -55,7 +55,7 @@ def test_a_row_that_does_not_match_its_checksum_is_not_returned() -> None:
     other = shared.SlotTable(table.fd, table.sizes)  # the other process's mapping
     assert np.array_equal(other["a"].read(), [1.0, 2.0, 3.0])
     # A store from a write that landed out of order on a weakly ordered CPU looks like this.
-    view = np.frombuffer(other._map, dtype=np.float64)  # noqa: SLF001 - corrupting on purpose
+    view = np.frombuffer(other._map, dtype=np.float64)
     view[2] = 99.0
     assert other["a"].read() is None
     table["a"].write(np.array([4.0, 5.0, 6.0]))  # the next whole write reads again
