@@ -263,7 +263,10 @@ class TeleopApp:
                 self.message = self.recorder.error or "nothing to save"
             else:
                 self.message = f"saved {path.name} ({'success' if success else 'failure'})"
-                self.reset_scene()
+                try:
+                    self.reset_scene()
+                except RoboGraspError as exc:  # e.g. the loop process is gone: still saved
+                    self.message += f"; scene not reset: {exc}"
             return path
 
     def discard(self) -> None:

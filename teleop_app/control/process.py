@@ -339,7 +339,12 @@ class LoopProcess:
             del self._link_ms[:2000]
 
     def _lost(self) -> None:
-        code = self._process.poll() if self._process is not None else None
+        code = None
+        if self._process is not None:
+            try:  # its pipe closes a moment before it can be reaped
+                code = self._process.wait(timeout=1.0)
+            except subprocess.TimeoutExpired:
+                pass
         self.failure = f"control process exited (code {code}): the arm holds"
 
 

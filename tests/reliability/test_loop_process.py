@@ -16,6 +16,7 @@ import aiohttp
 import numpy as np
 import pytest
 
+from robograsp.data.check import check_episode
 from robograsp.errors import ConfigError
 from teleop_app.control.process import LoopProcess, LoopProcessError
 from tests.reliability.apps import AppProcess
@@ -91,6 +92,7 @@ def test_a_killed_loop_process_leaves_the_arm_holding_and_the_status_says_so(
         assert isinstance(app.loop, LoopProcess) and app.loop.pid is not None
         assert app.loop.pid != os.getpid()
         goal = np.array(app.status()["ee_pos"]) + [0.04, 0.0, 0.0]
+        app.start_recording()  # an episode under way when the loop dies
         app.loop.set_gizmo_target(goal)
         _wait(lambda: np.linalg.norm(np.array(app.status()["ee_pos"]) - goal) < 0.002, 5.0,
               "the arm at the gizmo")
@@ -110,6 +112,11 @@ def test_a_killed_loop_process_leaves_the_arm_holding_and_the_status_says_so(
         replies = run_async(_jog_twice(f"http://127.0.0.1:{app.cfg.xr_port}"))
         assert all(r.startswith("error: control process exited") for r in replies), replies
         assert np.linalg.norm(np.array(app.status()["ee_pos"]) - settled) < 5e-4
+        # Nothing recorded is lost: the episode saves and checks; the message says both.
+        path = app.stop_and_save()
+        assert path is not None and path.exists() and check_episode(path) == []
+        assert app.message.startswith(f"saved {path.name}")
+        assert "scene not reset: control process exited" in app.message
     finally:
         app.stop()
 
