@@ -50,13 +50,18 @@ class FixedRate:
 
 
 class RateMeter:
-    """Events per second over a sliding window."""
+    """Events per second over a sliding window. Until a whole window has passed since the
+    first event, over the time since it (a loop that started 0.3 s ago at 200 Hz reads
+    200 Hz, not 60)."""
 
     def __init__(self, window: float = 1.0) -> None:
         self.window = window
         self._times: deque[float] = deque()
+        self._first: float | None = None
 
     def tick(self, now: float) -> None:
+        if self._first is None:
+            self._first = now
         self._times.append(now)
         self._trim(now)
 
@@ -65,8 +70,13 @@ class RateMeter:
             self._times.popleft()
 
     def rate(self, now: float | None = None) -> float:
-        self._trim(time.monotonic() if now is None else now)
-        return len(self._times) / self.window
+        now = time.monotonic() if now is None else now
+        self._trim(now)
+        since_first = now - self._first if self._first is not None else 0.0
+        if since_first >= self.window:
+            return len(self._times) / self.window
+        # Events strictly after the first, over the time since it.
+        return (len(self._times) - 1) / since_first if since_first > 0 else 0.0
 
 
 class GCPauses:

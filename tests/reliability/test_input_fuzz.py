@@ -151,9 +151,16 @@ def test_floods_and_oversized_messages_leave_the_app_running(app: TeleopApp) -> 
                 t0 = time.monotonic()
                 for _ in range(flood):
                     await ws.send_str(bad)
-                await _engaged(ws, 4)
-                during = await _status(session, app)
                 rate = flood / (time.monotonic() - t0)
+                await _engaged(ws, 4)
+                # The sends return once buffered: the server may still be working through
+                # the flood. Wait (bounded) until it has counted what it was sent.
+                deadline = time.monotonic() + 10.0
+                during = await _status(session, app)
+                while (during["rejected_messages"] - start["rejected_messages"] < flood
+                       and time.monotonic() < deadline):
+                    await asyncio.sleep(0.05)
+                    during = await _status(session, app)
             # Over aiohttp's frame limit: the server closes that connection (1009) ...
             async with session.ws_connect(f"{base}/ws") as ws:
                 await ws.send_str("x" * (4 * MAX_MESSAGE_BYTES + 1))

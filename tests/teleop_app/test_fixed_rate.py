@@ -6,7 +6,9 @@ from __future__ import annotations
 
 from itertools import pairwise
 
-from teleop_app.timing import FixedRate
+import pytest
+
+from teleop_app.timing import FixedRate, RateMeter
 
 
 class SimClock:
@@ -61,3 +63,15 @@ def test_ticks_never_run_ahead_of_the_schedule() -> None:
         assert k <= t / 0.01 + 1 + 1e-6, (k, t)  # at most one tick per 10 ms slot
     later = [b - a for a, b in pairwise(starts)]
     assert min(later) >= 1e-4 - 1e-12  # a real-time thread always yields
+
+
+def test_a_rate_meter_reads_the_true_rate_before_its_window_has_filled() -> None:
+    meter = RateMeter(window=1.0)
+    assert meter.rate(now=0.0) == 0.0  # nothing yet
+    for k in range(61):  # 200 Hz for 0.3 s
+        meter.tick(k * 0.005)
+    assert meter.rate(now=0.3) == pytest.approx(200.0)
+    for k in range(61, 401):  # on to 2 s: the sliding window as before
+        meter.tick(k * 0.005)
+    assert meter.rate(now=2.0) == pytest.approx(200.0, abs=1.0)
+    assert meter.rate(now=3.5) == 0.0  # the stream stopped 1.5 s ago
