@@ -81,11 +81,8 @@ class LoopProcess:
         # `commanded` until the loop reports (it starts from the tool, wrist top-down)
         self._initial = Pose.make(robot.read_state().ee_pose.pos, TOP_DOWN)
         self.scheduling = "not started"
-        self.link_scheduling = "not started"
         self.pid: int | None = None
         self.failure: str | None = None  # why the process is gone, once it is
-        self.commands_applied = 0
-        self.commands_dropped = 0  # stale epoch (computed before a resync) or refused
         self._link_ms: list[float] = []
 
     # --- lifecycle ----------------------------------------------------------------------
@@ -291,7 +288,7 @@ class LoopProcess:
 
     # --- the link thread ----------------------------------------------------------------
     def _run_link(self) -> None:
-        self.link_scheduling = set_realtime(self.config.realtime_priority)
+        set_realtime(self.config.realtime_priority)
         wake_fd = self._wake_fd
         assert wake_fd is not None
         command = self._slots["command"]
@@ -326,14 +323,11 @@ class LoopProcess:
 
     def _apply(self, row: FloatArray, layout: shared.Layout) -> None:
         if int(layout.scalar(row, "epoch")) != self._epoch:
-            self.commands_dropped += 1  # computed before the last scene reset
-            return
+            return  # computed before the last scene reset
         try:
             self.robot.command(layout.get(row, "q"), layout.scalar(row, "gripper"))
         except RoboGraspError:
-            self.commands_dropped += 1
-            return
-        self.commands_applied += 1
+            return  # refused by the robot (disconnecting)
         self._link_ms.append((time.monotonic() - layout.scalar(row, "written")) * 1000.0)
         if len(self._link_ms) > 4000:
             del self._link_ms[:2000]
