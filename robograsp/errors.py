@@ -38,6 +38,17 @@ class EpisodeError(RoboGraspError):
         super().__init__(f"{self.path}: {reason}")
 
 
+class FrameError(RoboGraspError):
+    """An encoded camera frame (stored in an episode or sent by a bus peer) was refused
+    before or while decoding: not a JPEG, a header that disagrees with the declared size,
+    over a size limit, or undecodable. `where` names the dataset / camera and frame."""
+
+    def __init__(self, where: str, reason: str) -> None:
+        self.where = where
+        self.reason = reason
+        super().__init__(f"{where}: {reason}")
+
+
 def unknown_choice(kind: str, name: str, choices: list[str] | tuple[str, ...]) -> str:
     """Format the standard 'unknown X; valid: ...' message."""
     return f"unknown {kind} {name!r}; valid choices: {', '.join(sorted(choices))}"

@@ -13,7 +13,6 @@ CameraRig renders a twin (SimCameraRig) or shows camera nodes (ZenohCameraRig).
 from __future__ import annotations
 
 import gc
-import socket
 import sys
 import threading
 import time
@@ -30,6 +29,7 @@ from robograsp.control.ik import IKController
 from robograsp.data.meta import CameraInfo, EpisodeMeta
 from robograsp.detection.detector import GraspDetector
 from robograsp.errors import RoboGraspError
+from robograsp.http_guard import HostRule
 from robograsp.sim.observe import Observation
 from robograsp.sim.robot_spec import load_robot_spec
 from robograsp.sim.scene import SceneConfig
@@ -45,11 +45,12 @@ from teleop_app.jobs.manager import JobManager
 from teleop_app.perception.live_detector import LiveDetector
 from teleop_app.perception.prompt import PromptBox
 from teleop_app.policy_run.runner import PolicyRunner
-from teleop_app.recording.recorder import Recorder
+from teleop_app.recording.recorder import Episode, Recorder
 from teleop_app.recording.recovery import quarantine_abandoned
 from teleop_app.robots.sim import SimRobot
 from teleop_app.robots.zenoh_robot import ZenohRobot
 from teleop_app.security import AccessPolicy
+from teleop_app.server import viser_gate
 from teleop_app.server.certs import ensure_certificate, lan_ip
 from teleop_app.server.dashboard_proxy import DashboardProxy
 from teleop_app.server.xr_server import XRServer, make_ssl_context
@@ -61,6 +62,9 @@ from teleop_app.teleop.xr_input import XRInput
 from teleop_app.timing import GCPauses
 
 OUTCOMES = ("auto", "success", "failure")
+# [s] stop_and_save() waits this long for the save, outside the app lock (0 for the event
+# loop and dashboard callbacks: the result then arrives in `message`).
+SAVE_WAIT_S = 10.0
 SWITCH_INTERVAL = 0.0005  # [s]
 
 
@@ -76,6 +80,9 @@ class TeleopApp:
 
     def _build(self, cfg: AppConfig) -> None:
         self.cfg = cfg
+        # Weights first (safe loading; refused weights stop start-up before any device,
+        # thread or child process exists to be torn down).
+        detector = GraspDetector(cfg.detector) if cfg.detector is not None else None
         spec = load_robot_spec(cfg.robot)
         scene = SceneConfig(image_width=cfg.image_width, image_height=cfg.image_height)
         # One zenoh session for the whole app (robot, cameras, pose stream), owned here.
@@ -105,15 +112,15 @@ class TeleopApp:
             self.loop = ControlLoop(self.robot, IKController(spec), self.xr,
                                     self.safety_config, loop_config)
         self.live: LiveDetector | None = None
-        if cfg.detector is not None:
-            self.live = LiveDetector(GraspDetector(cfg.detector),
-                                     lambda: self.robot.twin.task.class_names)
+        if detector is not None:
+            self.live = LiveDetector(detector, lambda: self.robot.twin.task.class_names)
             self.rig.add_listener(self.live.on_snapshot)
         # Unfinished episodes a crash left behind go to quarantine/ before anything records.
         self.recovery = quarantine_abandoned(cfg.out)
         self.recorder = Recorder(cfg.out, action=self._action,
                                  prediction=self.live.best_box if self.live else None,
-                                 on_error=self._on_recording_error)
+                                 on_error=self._on_recording_error,
+                                 on_stall=self._on_writer_stall)
         self._monitors: tuple[SuccessMonitor, GraspMonitor] | None = None
         self.rig.add_listener(self._score)
         self.rig.add_listener(self.recorder.on_snapshot)
@@ -126,10 +133,14 @@ class TeleopApp:
         self.seat = OperatorSeat()
         self.pose_in = (PoseSubscriber(self.bus, bus.keys, self.xr, self.seat)
                         if self.bus is not None and cfg.pose_from_bus else None)
-        self.jobs = JobManager(cfg.jobs_folder, cfg.max_jobs)
+        # Jobs read and write only inside these roots (teleop_app/jobs/confine.py).
+        self.jobs = JobManager(cfg.jobs_folder, cfg.max_jobs, recordings=cfg.out,
+                               data_roots=cfg.data_roots)
+        self.hosts = HostRule(cfg.host, cfg.allow_hosts)  # who may call us by which name
         self.xr_server = XRServer(cfg.host, cfg.xr_port, self.policy, self.xr, self.status,
                                   ssl_context, on_key=self._on_key, on_pose=self.pose_out,
-                                  routes=(JobsAPI(self.jobs).register,), seat=self.seat)
+                                  routes=(JobsAPI(self.jobs).register,), seat=self.seat,
+                                  hosts=self.hosts)
         self.message = self.recovery.notice
         self.prompt: PromptBox | None = None  # the operator's prompt box (dashboard)
         self.runner = PolicyRunner(self)  # closed-loop policy runs (policy_run/)
@@ -152,15 +163,15 @@ class TeleopApp:
         if dashboard:
             from teleop_app.dashboard.dashboard import Dashboard
 
-            if self.policy.required:
-                # viser has no authentication: it listens on an internal loopback port
-                # behind a token-checking proxy that owns --host:--port.
-                self.dashboard = Dashboard(self, "127.0.0.1", _free_port())
-                self.proxy = DashboardProxy(self.cfg.host, self.cfg.port, self.dashboard.port,
-                                            self.policy)
-                self.proxy.start()
-            else:
-                self.dashboard = Dashboard(self, self.cfg.host, self.cfg.port)
+            # viser has no authentication: in every mode it listens on an internal
+            # loopback port that answers the proxy only (server/viser_gate.py), and the
+            # proxy, which checks Host, Origin and the token, owns --host:--port.
+            viser_gate.install()
+            self.dashboard = Dashboard(self, "127.0.0.1", 0)
+            viser_gate.verify(self.dashboard.port)
+            self.proxy = DashboardProxy(self.cfg.host, self.cfg.port, self.dashboard.port,
+                                        self.policy, self.hosts)
+            self.proxy.start()
         # A full collection rescans every object start-up made (models, MuJoCo, viser):
         # 160-180 ms with the GIL held, measured beside a training run, which a 200 Hz
         # loop would feel as 30+ lost ticks (docs/reliability.md). Frozen, those objects
@@ -220,10 +231,45 @@ class TeleopApp:
         self._monitors = None
         self.message = f"error: {message}"
 
+    def _on_writer_stall(self, message: str) -> None:
+        """Recorder thread: the writer stopped answering. The episode ends now with its
+        outcome so far; it is saved if the writer resumes (quarantined if it is killed).
+        The scene is left as it is: the operator sees why in `message`."""
+        with self._lock:  # never held while waiting on the writer, so this cannot deadlock
+            episode = self.recorder.stop()
+            success, extra = self._take_outcome("auto")
+            if episode is not None:
+                self.recorder.save(episode, success, extra, self._saved_message(success, ""))
+            self.message = f"error: {message}"
+
+    def _take_outcome(self, outcome: str) -> tuple[bool, dict[str, int]]:
+        """End the episode's monitors: (success, grasp counts for the file's attrs)."""
+        monitors, self._monitors = self._monitors, None
+        attempts = grasps = 0
+        auto_success = False
+        if monitors is not None:
+            monitors[1].close()
+            auto_success = monitors[0].success
+            attempts, grasps = monitors[1].attempts, monitors[1].successes
+        success = auto_success if outcome == "auto" else outcome == "success"
+        return success, {"grasp_attempts": attempts, "grasp_successes": grasps}
+
+    def _saved_message(self, success: bool, note: str) -> Callable[[Episode], None]:
+        def done(episode: Episode) -> None:  # on the recorder thread, when the save ends
+            if episode.result is None:
+                self.message = self.recorder.error or "nothing to save"
+                return
+            early = (f"; stopped early: {episode.stop_reason}"
+                     if episode.stop_reason is not None else "")
+            outcome = "success" if success else "failure"
+            self.message = f"saved {episode.result.name} ({outcome}){early}{note}"
+        return done
+
     def start_recording(self, source: str = "teleop",
-                        human: Callable[[], bool] | None = None) -> Path:
+                        human: Callable[[], bool] | None = None) -> None:
         """source: "teleop", or "policy" for a policy run, whose `human` says per step
-        whether the operator has taken over (recorded as /action_human)."""
+        whether the operator has taken over (recorded as /action_human). Returns at once:
+        the file is opened on the recorder's thread (a failure arrives in `message`)."""
         with self._lock:
             twin = self.robot.twin
             task = twin.task
@@ -243,31 +289,29 @@ class TeleopApp:
                                   GraspMonitor(twin, twin.target))
             if self.live is not None:
                 self.live.prompt_class = twin.target if task.prompted else None
-            path = self.recorder.start(meta, cameras, human=human)
+            self.recorder.start(meta, cameras, human=human)
             self.message = "recording"
-            return path
 
-    def stop_and_save(self, outcome: str = "auto") -> Path | None:
+    def stop_and_save(self, outcome: str = "auto", wait: float = SAVE_WAIT_S) -> Path | None:
+        """Stop the episode and hand its save to the recorder's thread; the scene resets
+        at once (the frames are already captured). Waits up to `wait` s for the file,
+        outside the lock and not at all once the writer is stalled; returns it, or None
+        when nothing was saved (yet): `message` then says what happened, now or later."""
         with self._lock:
-            monitors, self._monitors = self._monitors, None
-            attempts = grasps = 0
-            auto_success = False
-            if monitors is not None:
-                monitors[1].close()
-                auto_success = monitors[0].success
-                attempts, grasps = monitors[1].attempts, monitors[1].successes
-            success = auto_success if outcome == "auto" else outcome == "success"
-            path = self.recorder.stop_and_save(
-                success, {"grasp_attempts": attempts, "grasp_successes": grasps})
-            if path is None:
+            episode = self.recorder.stop()
+            success, extra = self._take_outcome(outcome)
+            if episode is None:
                 self.message = self.recorder.error or "nothing to save"
-            else:
-                self.message = f"saved {path.name} ({'success' if success else 'failure'})"
+                return None
+            note = ""
+            if episode.accepted:  # an empty episode is discarded: nothing to reset
                 try:
                     self.reset_scene()
                 except RoboGraspError as exc:  # e.g. the loop process is gone: still saved
-                    self.message += f"; scene not reset: {exc}"
-            return path
+                    note = f"; scene not reset: {exc}"
+            self.message = "saving…"
+            self.recorder.save(episode, success, extra, self._saved_message(success, note))
+        return self.recorder.wait(episode, wait) if wait > 0 else None
 
     def discard(self) -> None:
         with self._lock:
@@ -277,14 +321,15 @@ class TeleopApp:
                 self.message = "episode discarded"
                 self.reset_scene()
 
-    def rerecord(self) -> Path:
+    def rerecord(self) -> None:
         self.discard()
-        return self.start_recording()
+        self.start_recording()
 
     def toggle_recording(self) -> None:
+        """Keys and headset buttons (on the event loop): never waits on the writer."""
         try:
             if self.recorder.recording:
-                self.stop_and_save()
+                self.stop_and_save(wait=0.0)
             else:
                 self.start_recording()
         except RoboGraspError as exc:
@@ -334,6 +379,8 @@ class TeleopApp:
             "arm_connected": self.robot.ready,
             "robot": self.robot.kind,
             "nodes": links,
+            "camera_bad_frames": self.rig.bad_frames,  # refused bus frames, dropped
+            "camera_last_bad_frame": self.rig.last_bad_frame,
             "arm_faults": list(state.faults),
             "ee_pos": [round(float(v), 5) for v in state.ee_pose.pos],
             "target_pos": [round(float(v), 5) for v in loop.target.pos],
@@ -348,6 +395,10 @@ class TeleopApp:
             "rejected_messages": self.xr_server.rejected + (
                 self.pose_in.rejected if self.pose_in is not None else 0),
             "rejected_jumps": loop.rejected_jumps,
+            # Requests turned away at the door: browser rules (403) and, at the dashboard
+            # proxy, a missing token (401). A count that climbs means someone is knocking.
+            "refused_requests": self.xr_server.refused + (
+                self.proxy.refused if self.proxy is not None else 0),
             "loop_hz": round(loop.loop_hz, 1),
             "ik_error_mm": round(loop.ik_error_mm, 3),
             "latency_ms_p50": round(loop.latency_ms_p50, 3),
@@ -368,6 +419,9 @@ class TeleopApp:
             "episodes_saved": len(self.recorder.saved),
             "last_saved": str(rec.last_saved) if rec.last_saved else None,
             "error": rec.error,
+            "recorder_state": rec.state,  # "writer stalled" when the writer stops answering
+            "writer_stalled": rec.writer_stalled,
+            "writer_pid": self.recorder.writer_pid,
             "recovery": self.recovery.to_json(),
             "message": self.message,
             "task": twin.task.name,
@@ -380,9 +434,3 @@ class TeleopApp:
             "policy_run": self.runner.status(),
             "time": time.time(),
         }
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])

@@ -1,7 +1,7 @@
 """`teleop-app`: the data-collection dashboard and headset bridge.
 
     teleop-app --sim --task pick_cup              # rehearsal on the MuJoCo twin
-    teleop-app --sim --host 0.0.0.0 --token T     # headset on the LAN (token required)
+    teleop-app --sim --host 0.0.0.0 --token-file F   # headset on the LAN (token in F)
     teleop-app --robot zenoh --task pick_cup      # an arm node and camera nodes on the bus
 
 Parses into AppConfig and runs TeleopApp until Ctrl-C.
@@ -17,9 +17,16 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from robograsp.bus.options import add_bus_arguments, bus_config_from_args
-from robograsp.errors import RoboGraspError
+from robograsp.errors import ConfigError, RoboGraspError
 from robograsp.tasks.registry import TASKS
 from teleop_app.config import CAMERA_KINDS, ROBOT_KINDS, AppConfig
+from teleop_app.security import (
+    TOKEN_ENV,
+    is_loopback,
+    new_token,
+    read_token_file,
+    token_from_env,
+)
 from teleop_app.server.certs import DEFAULT_CERT_DIR
 
 
@@ -40,13 +47,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", default=None)
     p.add_argument("--robot-spec", default="rg6", help="built-in robot or robot spec YAML")
     p.add_argument("--host", default="127.0.0.1",
-                   help="interface to listen on (default loopback; otherwise a token is "
-                        "required and printed in the URLs)")
+                   help="interface to listen on (default loopback)")
     p.add_argument("--port", type=int, default=8080, help="dashboard port")
     p.add_argument("--xr-port", type=int, default=8443, help="headset page / API port")
     p.add_argument("--xr-http", action="store_true",
                    help="serve the headset page over plain HTTP (localhost or adb reverse)")
-    p.add_argument("--token", default=None, help="access token (default: generated)")
+    token = p.add_mutually_exclusive_group()
+    token.add_argument("--token-file", type=Path, default=None,
+                       help="read the access token from this file (first line); default: "
+                            f"${TOKEN_ENV} if set, else a new token printed in the URLs")
+    token.add_argument("--token", default=None,
+                       help="access token (visible to every user in the process list: "
+                            "prefer --token-file or $" + TOKEN_ENV + ")")
+    token.add_argument("--no-token", action="store_true",
+                       help="no token on a loopback bind: every local process may then "
+                            "control the arm (browser pages still may not)")
+    p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                   help="a Host name to answer to beyond localhost and the bound address "
+                        "(e.g. this machine's DNS name for a LAN headset); repeatable")
     p.add_argument("--out", type=Path, default=Path("recordings"))
     p.add_argument("--fps", type=float, default=10.0, help="camera/recording rate [Hz]")
     p.add_argument("--control-hz", type=float, default=200.0)
@@ -64,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="folder of background jobs (default: runs/ beside --out)")
     p.add_argument("--max-jobs", type=int, default=1,
                    help="training / eval jobs running at once; the rest queue (default 1)")
+    p.add_argument("--data-root", type=Path, action="append", default=[], metavar="DIR",
+                   help="a folder jobs may read and write besides --out and --jobs-dir "
+                        "(repeatable); any other path in a job is refused")
     add_bus_arguments(p, "hub")
     return p
 
@@ -77,14 +98,33 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
         raise RoboGraspError(f"--sim and --robot {kind} contradict each other")
     return AppConfig(sim=kind == "sim", task=args.task, target=args.target,
                      robot=args.robot_spec, host=args.host, port=args.port,
-                     xr_port=args.xr_port, xr_http=args.xr_http, token=args.token,
+                     xr_port=args.xr_port, xr_http=args.xr_http, token=_token(args),
+                     allow_hosts=tuple(args.allow_host),
                      out=args.out, fps=args.fps, control_hz=args.control_hz,
                      loop_priority=args.loop_priority,
                      loop_process=not args.loop_in_process, seed=args.seed,
                      cert_dir=args.cert_dir, detector=args.detector, robot_kind=kind,
                      cameras=args.cameras, bus=bus_config_from_args(args, "hub"),
                      arm=args.arm, pose_from_bus=args.pose_from_bus,
-                     jobs_dir=args.jobs_dir, max_jobs=args.max_jobs)
+                     jobs_dir=args.jobs_dir, max_jobs=args.max_jobs,
+                     data_roots=tuple(args.data_root))
+
+
+def _token(args: argparse.Namespace) -> str | None:
+    """The token from --token-file, --token or $ROBOGRASP_TOKEN; a new one by default (as
+    Jupyter does: other users of this machine must not move the arm); None with --no-token,
+    on a loopback bind only."""
+    from_env = token_from_env()  # read and removed, so no child process inherits it
+    if args.no_token:
+        if not is_loopback(args.host):
+            raise ConfigError(f"--no-token: only on a loopback --host (got {args.host}); "
+                              "off loopback anyone on the network could move the arm")
+        return None
+    if args.token_file is not None:
+        return read_token_file(args.token_file)
+    if args.token is not None:
+        return args.token
+    return from_env if from_env is not None else new_token()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -8,9 +8,10 @@ from pathlib import Path
 from robograsp.bus.protocol import check_name
 from robograsp.bus.session import BusConfig
 from robograsp.errors import ConfigError, unknown_choice
+from robograsp.http_guard import HostRule
 from robograsp.tasks.registry import get_task
+from teleop_app.security import check_token
 from teleop_app.server.certs import DEFAULT_CERT_DIR
-
 
 ROBOT_KINDS = ("sim", "zenoh")
 CAMERA_KINDS = ("sim", "zenoh")
@@ -21,12 +22,17 @@ class AppConfig:
     """Options of `teleop-app` (see `teleop-app --help`).
 
     host: interface for the XR endpoint and the dashboard; off loopback a token is needed.
+    token: None opens a loopback bind to every local process (`teleop-app` makes a token
+    unless --no-token); allow_hosts: Host names the servers answer to beyond loopback names
+    and the bound address (DNS-rebinding defence, robograsp/http_guard.py).
     port: dashboard (Viser) port; xr_port: headset page, WebSocket and /api/status.
     fps: camera and recording rate [Hz]; control_hz: control-loop rate [Hz];
     loop_priority: SCHED_FIFO priority of the control-loop thread where permitted (0: off).
     loop_process: run the control loop in its own process (its own GIL: dashboard tabs and
     the recorder cannot delay a tick); False runs it as a thread of the app (debugging).
     detector: grasp-detector weights (.pt) for the live overlay and recorded predictions.
+    jobs_dir, max_jobs, data_roots: the jobs folder, jobs running at once, and the folders
+    jobs may touch besides `out` and the jobs folder (docs/jobs.md).
     robot: the robot spec (built-in name or YAML); robot_kind: which Robot drives it, "sim"
     (the in-process twin) or "zenoh" (an arm node on the bus); cameras: "sim" (render the
     twin, or the zenoh robot's mirror) or "zenoh" (camera nodes), default as robot_kind.
@@ -60,6 +66,9 @@ class AppConfig:
     pose_from_bus: bool = False
     jobs_dir: Path | None = None  # job folders (default: runs/ beside `out`); see jobs/
     max_jobs: int = 1  # jobs running at once (the rest queue)
+    # Folders jobs may read and write besides `out` and the jobs folder (--data-root).
+    data_roots: tuple[Path, ...] = ()
+    allow_hosts: tuple[str, ...] = ()  # Host names beyond loopback and the bind address
 
     def __post_init__(self) -> None:
         if self.robot_kind not in ROBOT_KINDS:
@@ -85,8 +94,14 @@ class AppConfig:
             raise ConfigError(f"--detector: weights file not found: {self.detector}")
         if self.max_jobs < 1:
             raise ConfigError(f"--max-jobs must be >= 1, got {self.max_jobs}")
-        if self.token is not None and len(self.token) < 12:
-            raise ConfigError("--token must be at least 12 characters")
+        for root in self.data_roots:
+            _check_data_root(Path(root))
+        if self.token is not None:
+            check_token(self.token, "--token")
+        try:
+            HostRule(self.host, self.allow_hosts)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
 
     @property
     def camera_kind(self) -> str:
@@ -102,3 +117,14 @@ class AppConfig:
 
     def bus_config(self) -> BusConfig:
         return self.bus or BusConfig.hub()
+
+
+def _check_data_root(root: Path) -> None:
+    """A --data-root opens a folder to every job: an existing folder, and not one that
+    would open the whole disk or home (where keys and shell start-up files live)."""
+    resolved = root.resolve()
+    if not resolved.is_dir():
+        raise ConfigError(f"--data-root: {root} is not an existing folder")
+    if resolved == Path(resolved.anchor) or resolved == Path.home().resolve():
+        raise ConfigError(f"--data-root: {root} would open {resolved} (the whole disk or "
+                          "your home) to jobs; name the data folder itself, e.g. ~/data")

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import h5py
+import pytest
 
 BIN = Path(sys.executable).parent
 
@@ -68,6 +70,7 @@ def test_teleop_app_sim_prints_urls_serves_status_and_quits_on_sigterm(tmp_path:
     import signal
     import socket
     import time
+    import urllib.error
     import urllib.request
 
     ports = []
@@ -91,11 +94,21 @@ def test_teleop_app_sim_prints_urls_serves_status_and_quits_on_sigterm(tmp_path:
                 break
         text = "".join(lines)
         assert f"http://127.0.0.1:{ports[0]}/" in text and f":{ports[1]}/" in text, text
-        with urllib.request.urlopen(f"http://127.0.0.1:{ports[1]}/api/status") as r:
+        # A token even on loopback by default (other users of the machine): in the URLs.
+        found = re.search(r"\?token=([A-Za-z0-9_\-]+)", text)
+        assert found, text
+        token = found.group(1)
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.urlopen(f"http://127.0.0.1:{ports[1]}/api/status")
+        assert refused.value.code == 401
+        with urllib.request.urlopen(
+                f"http://127.0.0.1:{ports[1]}/api/status?token={token}") as r:
             status = json.loads(r.read())
         assert status["task"] == "pick_goods" and not status["recording"]
-        with urllib.request.urlopen(f"http://127.0.0.1:{ports[0]}/") as r:
-            assert r.status == 200  # the dashboard
+        # The dashboard: the token is traded for a cookie, as in a browser.
+        browser = urllib.request.build_opener(urllib.request.HTTPCookieProcessor())
+        with browser.open(f"http://127.0.0.1:{ports[0]}/?token={token}") as r:
+            assert r.status == 200 and "token" not in r.url
     finally:
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=20) == 0

@@ -1,7 +1,10 @@
 """Episode and dataset validation: find every schema violation without modifying anything.
 
 `check_episode` returns problem strings ("<path>: <field>: <reason>") instead of raising, so
-that a dataset scan reports every bad file, not just the first.
+that a dataset scan reports every bad file, not just the first. Files are untrusted: the
+reader refuses oversized datasets and lying frame headers before reading or decoding them,
+and the check holds one dataset in memory at a time, so a crafted file costs at most about
+schema.MAX_DATASET_BYTES plus temporaries (docs/episode_format.md).
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import numpy as np
 from robograsp.data import schema
 from robograsp.data.meta import range_problems
 from robograsp.data.reader import EpisodeReader
-from robograsp.errors import ConfigError, EpisodeError
+from robograsp.errors import ConfigError, EpisodeError, RoboGraspError
 
 # A baseline JPEG starts with SOI and ends with EOI; a cut-off frame lacks the EOI, which
 # libjpeg would otherwise "decode" into a grey-padded image with only a warning.
@@ -24,60 +27,60 @@ _JPEG_SOI = b"\xff\xd8"
 _JPEG_EOI = b"\xff\xd9"
 
 
-def _check_arrays(ep: EpisodeReader, problems: list[str]) -> int | None:
-    """Check STEP_ARRAYS (+ the optional predicted box and human marks); returns T, or None
-    if unknown."""
-    arrays: dict[str, np.ndarray] = {}
-    expected = ep.meta.step_shapes()
-    for name in schema.STEP_ARRAYS:
-        try:
-            arrays[name] = ep.array(name)
-        except EpisodeError as exc:
-            problems.append(exc.reason)
-    for name, trailing in ((schema.GRASP_BOX_PRED, (6,)), (schema.ACTION_HUMAN, ())):
-        if ep.has(name):  # optional datasets
-            expected[name] = trailing
-            try:
-                arrays[name] = ep.array(name)
-            except EpisodeError as exc:
-                problems.append(exc.reason)
-
-    # T is defined by the timestamps; without them, by the first array present.
-    ref = arrays.get(schema.TIMESTAMPS)
-    if ref is None and arrays:
-        ref = next(iter(arrays.values()))
-    n_steps = int(ref.shape[0]) if ref is not None and ref.ndim >= 1 else None
-    if n_steps == 0:
-        problems.append("episode has no steps")
-
-    good: dict[str, np.ndarray] = {}
-    for name, arr in arrays.items():
-        want = (n_steps, *expected[name])
-        if arr.dtype != np.float64:
-            problems.append(f"{name}: dtype {arr.dtype}, expected float64")
-            if not np.issubdtype(arr.dtype, np.number):
-                continue
-        if arr.shape != want:
-            problems.append(f"{name}: shape {arr.shape}, expected {want} (T={n_steps})")
-            continue
-        if arr.size == 0:
-            continue
-        finite = np.isfinite(arr).reshape(len(arr), -1).all(axis=1)
-        if not finite.all():
-            bad = np.flatnonzero(~finite)
-            problems.append(f"{name}: non-finite values (NaN/inf) at step {int(bad[0])} "
-                            f"({len(bad)} step{'s' if len(bad) != 1 else ''})")
-            continue
-        good[name] = arr
-
-    for name, arr in good.items():
-        problems.extend(f"{name}: {p}" for p in range_problems(name, arr, len(ep.meta.class_names)))
-    ts = good.get(schema.TIMESTAMPS)
-    if ts is not None and len(ts) > 1:
-        back = np.flatnonzero(np.diff(ts) < 0)
+def _array_problems(name: str, arr: np.ndarray, want: tuple[int | None, ...],
+                    n_steps: int | None, n_classes: int) -> list[str]:
+    """dtype, shape, finiteness and value-range problems of one whole per-step dataset."""
+    problems: list[str] = []
+    if arr.dtype != np.float64:
+        problems.append(f"{name}: dtype {arr.dtype}, expected float64")
+        if not np.issubdtype(arr.dtype, np.number):
+            return problems
+    if arr.shape != want:
+        return [*problems, f"{name}: shape {arr.shape}, expected {want} (T={n_steps})"]
+    if arr.size == 0:
+        return problems
+    finite = np.isfinite(arr).reshape(len(arr), -1).all(axis=1)
+    if not finite.all():
+        bad = np.flatnonzero(~finite)
+        problems.append(f"{name}: non-finite values (NaN/inf) at step {int(bad[0])} "
+                        f"({len(bad)} step{'s' if len(bad) != 1 else ''})")
+        return problems
+    problems.extend(f"{name}: {p}" for p in range_problems(name, arr, n_classes))
+    if name == schema.TIMESTAMPS and len(arr) > 1:
+        back = np.flatnonzero(np.diff(arr) < 0)
         if back.size:
             problems.append(f"{schema.TIMESTAMPS}: decreasing at step {int(back[0]) + 1} "
                             f"({back.size} step{'s' if back.size != 1 else ''})")
+    return problems
+
+
+def _check_arrays(ep: EpisodeReader, problems: list[str]) -> int | None:
+    """Check STEP_ARRAYS (+ the optional predicted box and human marks) one at a time, so
+    that at most one dataset is in memory; returns T, or None if unknown."""
+    expected = ep.meta.step_shapes()
+    for name, trailing in ((schema.GRASP_BOX_PRED, (6,)), (schema.ACTION_HUMAN, ())):
+        if ep.has(name):  # optional datasets
+            expected[name] = trailing
+    # T is defined by the timestamps (their length, read without their data); without
+    # usable timestamps, by the first array present.
+    try:
+        n_steps: int | None = len(ep)
+    except EpisodeError:
+        n_steps = None
+    order = [schema.TIMESTAMPS, *(n for n in expected if n != schema.TIMESTAMPS)]
+    for name in order:
+        try:
+            arr = ep.array(name)
+        except EpisodeError as exc:
+            problems.append(exc.reason)
+            continue
+        if n_steps is None and arr.ndim >= 1:
+            n_steps = int(arr.shape[0])
+        problems.extend(_array_problems(name, arr, (n_steps, *expected[name]), n_steps,
+                                        len(ep.meta.class_names)))
+        del arr  # before the next one is read
+    if n_steps == 0:
+        problems.append("episode has no steps")
     return n_steps
 
 
@@ -106,7 +109,8 @@ def _check_camera(ep: EpisodeReader, camera: str, n_steps: int | None, decode: b
             problems.append(f"{schema.IMAGES}/{camera}: {n_images} frames, expected {n_steps}")
         if not decode:
             return
-        for t in range(n_images):
+        # Never more frames than steps: a crafted count would only cost time.
+        for t in range(n_images if n_steps is None else min(n_images, n_steps)):
             buf = ep.encoded_image(camera, t)
             raw = buf.tobytes()
             if not (raw.startswith(_JPEG_SOI) and raw.endswith(_JPEG_EOI)):
@@ -141,9 +145,13 @@ def check_episode(path: str | Path, *, decode_images: bool = True) -> list[str]:
                 _check_camera(ep, camera, n_steps, decode_images, problems)
     except EpisodeError as exc:
         problems.append(exc.reason)
+    except RoboGraspError as exc:  # any other refusal (a frame, a config) is a problem too
+        problems.append(str(exc))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         # h5py raises these for damage deep inside an otherwise openable file.
         problems.append(f"unreadable: {type(exc).__name__}: {exc}")
+    except MemoryError:  # the reader's limits should prevent it; a scan must still go on
+        problems.append("unreadable: needs more memory than is available")
     # A shared cause (e.g. a broken camera attr) can surface once per camera; report it once.
     return [str(EpisodeError(path, p)) for p in dict.fromkeys(problems)]
 

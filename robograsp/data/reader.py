@@ -3,6 +3,11 @@
 Every problem with the file (unreadable, wrong format or version, missing attribute or
 dataset, undecodable image) surfaces as an EpisodeError naming the file and the field; h5py's
 and OpenCV's own errors never escape. The file is opened read-only and never modified.
+
+The file is untrusted: a dataset is checked against the schema (shape, dtype, T) and the
+read limit before it is read (`h5_guard`), a frame's length before it is read and its JPEG
+header before it is decoded (`image_guard`), so a crafted file is refused, never a
+MemoryError or a multi-GB allocation.
 """
 
 from __future__ import annotations
@@ -13,14 +18,12 @@ from functools import cached_property
 from pathlib import Path
 from types import TracebackType
 
-import cv2
 import h5py
 import numpy as np
 
-from robograsp.data import schema
+from robograsp.data import h5_guard, image_guard, schema
 from robograsp.data.meta import SCHEMA_ATTRS, CameraInfo, EpisodeInfo
-from robograsp.errors import ConfigError, EpisodeError, unknown_choice
-
+from robograsp.errors import ConfigError, EpisodeError, FrameError, unknown_choice
 
 
 def _py(value: object) -> object:
@@ -126,34 +129,78 @@ class EpisodeReader:
     def _dataset(self, name: str) -> h5py.Dataset:
         key = name.strip("/")
         try:
-            obj = self._file.get(key)
-        except (OSError, KeyError, ValueError) as exc:
+            problem = h5_guard.link_problem(self._file, key)
+            obj = None if problem else self._file.get(key)
+        except (OSError, KeyError, ValueError, TypeError) as exc:
             raise self._fail(f"unreadable dataset {key!r}: {exc}") from None
+        if problem:
+            raise self._fail(problem)
         if not isinstance(obj, h5py.Dataset):
             raise self._fail(f"missing dataset {key!r}")
         return obj
 
     def has(self, name: str) -> bool:
         """Whether dataset `name` (a schema path, e.g. schema.QPOS) exists."""
+        key = name.strip("/")
         try:
-            return isinstance(self._file.get(name.strip("/")), h5py.Dataset)
-        except (OSError, KeyError, ValueError):
+            return h5_guard.link_problem(self._file, key) is None \
+                and isinstance(self._file.get(key), h5py.Dataset)
+        except (OSError, KeyError, ValueError, TypeError):
             return False
 
     def __len__(self) -> int:
         """T, the number of steps (the length of /timestamps)."""
         ds = self._dataset(schema.TIMESTAMPS)
-        if ds.ndim != 1:
-            raise self._fail(f"dataset {schema.TIMESTAMPS!r} has shape {ds.shape}, expected (T,)")
+        self._check_numeric(ds, schema.TIMESTAMPS, (None,), None)
         return int(ds.shape[0])
 
+    def _steps(self) -> int | None:
+        """T, or None where /timestamps is missing or refused (its own read reports why)."""
+        try:
+            return len(self)
+        except EpisodeError:
+            return None
+
+    def _expected_shape(self, key: str) -> tuple[int | None, ...] | None:
+        """The schema shape of dataset `key` (None for T when unknown), or None for a dataset
+        the schema does not name."""
+        if key == schema.TIMESTAMPS:
+            return (None,)
+        trailing = {**self._info.step_shapes(), schema.GRASP_BOX_PRED: (6,),
+                    schema.ACTION_HUMAN: ()}.get(key)
+        if trailing is not None:
+            return (self._steps(), *trailing)
+        folder = key.rpartition("/")[0]
+        if folder == schema.INTRINSICS:
+            return (3, 3)
+        if folder == schema.EXTRINSICS:
+            return (self._steps(), 4, 4)
+        return None
+
+    def _check_numeric(self, ds: h5py.Dataset, key: str,
+                       want: tuple[int | None, ...] | None, n_steps: int | None) -> None:
+        try:
+            problem = h5_guard.numeric_problem(ds, key, want, n_steps)
+        except (OSError, ValueError, TypeError) as exc:  # an unreadable type or layout
+            raise self._fail(f"unreadable dataset {key!r}: {exc}") from None
+        if problem:
+            raise self._fail(problem)
+
     def array(self, name: str) -> np.ndarray:
-        """The whole dataset `name` (a schema path such as schema.QPOS) as a numpy array."""
-        ds = self._dataset(name)
+        """The whole dataset `name` (a schema path such as schema.QPOS) as a numpy array.
+
+        Refused (EpisodeError) before reading if its shape disagrees with the schema and T
+        or it would need more than schema.MAX_DATASET_BYTES.
+        """
+        key = name.strip("/")
+        ds = self._dataset(key)
+        want = self._expected_shape(key)
+        per_step = want is not None and key.rpartition("/")[0] != schema.INTRINSICS
+        self._check_numeric(ds, key, want, want[0] if want is not None and per_step else None)
         try:
             return np.asarray(ds[()])
         except (OSError, ValueError, TypeError) as exc:
-            raise self._fail(f"unreadable dataset {name.strip('/')!r}: {exc}") from None
+            raise self._fail(f"unreadable dataset {key!r}: {exc}") from None
 
     def _camera(self, camera: str) -> str:
         if camera not in self._camera_names:
@@ -176,6 +223,12 @@ class EpisodeReader:
 
     def _images_dataset(self, camera: str) -> h5py.Dataset:
         ds = self._dataset(f"{schema.IMAGES}/{self._camera(camera)}")
+        try:
+            problem = h5_guard.frames_problem(ds, ds.name.strip("/"))
+        except (OSError, ValueError, TypeError) as exc:
+            raise self._fail(f"unreadable dataset {ds.name!r}: {exc}") from None
+        if problem:
+            raise self._fail(problem)
         encoding = _py(ds.attrs.get("encoding"))
         if encoding != schema.IMAGE_ENCODING:
             raise self._fail(f"dataset {ds.name!r}: encoding {encoding!r}, expected "
@@ -187,27 +240,35 @@ class EpisodeReader:
         return int(self._images_dataset(camera).shape[0])
 
     def decode(self, camera: str, buf: np.ndarray, t: int) -> np.ndarray:
-        """Decode one stored JPEG of `camera` (frame index `t`, for messages) to RGB."""
+        """Decode one stored JPEG of `camera` (frame index `t`, for messages) to RGB, after
+        checking its header against the camera's recorded size (image_guard)."""
         info = self.cameras[camera]
-        bgr = cv2.imdecode(np.asarray(buf, dtype=np.uint8), cv2.IMREAD_COLOR) \
-            if np.size(buf) else None
-        if bgr is None:
-            raise self._fail(f"{schema.IMAGES}/{camera}: frame {t} is not a decodable JPEG")
-        if bgr.shape != (info.height, info.width, 3):
-            raise self._fail(f"{schema.IMAGES}/{camera}: frame {t} decodes to {bgr.shape}, "
-                             f"expected {(info.height, info.width, 3)}")
-        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        try:
+            return image_guard.decode_jpeg(np.asarray(buf, dtype=np.uint8), info.width,
+                                           info.height, where=f"{schema.IMAGES}/{camera}: "
+                                                              f"frame {t}")
+        except FrameError as exc:
+            raise self._fail(str(exc)) from exc
 
     def encoded_image(self, camera: str, t: int) -> np.ndarray:
-        """Frame `t` of `camera` as stored: (n_bytes,) uint8 JPEG. IndexError if out of range."""
+        """Frame `t` of `camera` as stored: (n_bytes,) uint8 JPEG. IndexError if out of range.
+
+        Its length is read from the HDF5 descriptor first: over image_guard's
+        MAX_ENCODED_BYTES it is refused unread.
+        """
         ds = self._images_dataset(camera)
         n = ds.shape[0]
         if not -n <= t < n:
             raise IndexError(f"{self._path}: frame {t} out of range for {n} frames")
+        where = f"{schema.IMAGES}/{camera}: frame {t}"
         try:
+            length = h5_guard.frame_length(ds, t % n)
+            if length > image_guard.MAX_ENCODED_BYTES:
+                raise self._fail(f"{where} is {length} bytes, over the "
+                                 f"{image_guard.MAX_ENCODED_BYTES // 2**20} MiB frame limit")
             return np.asarray(ds[t], dtype=np.uint8)
         except (OSError, ValueError) as exc:
-            raise self._fail(f"{schema.IMAGES}/{camera}: frame {t} unreadable: {exc}") from None
+            raise self._fail(f"{where} unreadable: {exc}") from None
 
     def image(self, camera: str, t: int) -> np.ndarray:
         """Frame `t` of `camera` as (H, W, 3) uint8 RGB. Raises IndexError if out of range."""

@@ -96,6 +96,12 @@ TIMESTAMPS: Final = "timestamps"
 IMAGE_ENCODING: Final = "jpeg"
 JPEG_QUALITY: Final = 90
 
+# Files are untrusted input. The reader refuses, before reading it, any dataset (or HDF5
+# chunk) that would take more memory than this; frames are limited by `image_guard`
+# (MAX_ENCODED_BYTES, MAX_DECODED_BYTES). 128 MiB holds (T, K, 7) object poses of 10 objects
+# for 6 h at 10 Hz, and leaves room for the checker's temporaries inside ~256 MB.
+MAX_DATASET_BYTES: Final = 128 * 2**20
+
 # Per-step arrays: name -> trailing shape, with symbols resolved from the attrs at check time
 # ("N" = len(joint_names), "K" = len(object_names), "A" = len(action_layout)).
 STEP_ARRAYS: Final[dict[str, tuple[int | str, ...]]] = {

@@ -14,28 +14,22 @@ import cv2
 import numpy as np
 
 from robograsp.data.schema import NO_BOX
-from robograsp.detection.offline import ultralytics_yolo
+from robograsp.detection.offline import load_yolo
 from robograsp.errors import ConfigError
 
 
 class GraspDetector:
     """A trained YOLO11 grasp-box detector.
 
-    weights: a local .pt checkpoint (nothing is downloaded).
+    weights: a local .pt checkpoint (nothing is downloaded), unpickled only with
+    Ultralytics' restricted loader: a file that would run code raises UnsafeWeightsError.
     imgsz: inference size [px]; default the size it was trained at.
     conf: minimum confidence of a box.
     """
 
     def __init__(self, weights: str | Path, device: str = "cpu", imgsz: int | None = None,
                  conf: float = 0.25) -> None:
-        path = Path(weights)
-        if path.suffix != ".pt" or not path.is_file():
-            raise ConfigError(f"detector weights not found (a local .pt file): {path}")
-        yolo = ultralytics_yolo()
-        try:
-            self.model = yolo(str(path), task="detect")
-        except Exception as exc:  # noqa: BLE001 - torch/ultralytics raise many kinds
-            raise ConfigError(f"{path}: not a YOLO checkpoint ({exc})") from exc
+        self.model = load_yolo(Path(weights), "detector weights")
         names = self.model.names
         self.names: tuple[str, ...] = tuple(names[i] for i in sorted(names))
         self.imgsz = int(imgsz or self.model.overrides.get("imgsz") or 320)

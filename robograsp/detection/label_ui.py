@@ -6,7 +6,10 @@ a digit key, Enter saves and moves on. Labels land in the same Ultralytics layou
 `detector train` reads, one file per frame, written when saved, so stopping at any point
 keeps everything labelled so far; restarting resumes from the files on disk.
 
-It listens on loopback only: labelling is local work and needs no token.
+It listens on loopback only: labelling is local work and needs no token. A page on
+another site, open in the same browser, must not read the frames or write labels, so every
+request passes robograsp/http_guard.py first (Host, Origin, fetch metadata; label writes
+must be JSON).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from robograsp.detection.export import (
     FrameRef, class_names_for, sample_frames, write_data_yaml, write_frame,
 )
 from robograsp.errors import ConfigError
+from robograsp.http_guard import HostRule, guard_middleware
 
 WEB_DIR = Path(__file__).resolve().parents[2] / "web"
 HOST = "127.0.0.1"
@@ -148,7 +152,7 @@ def make_app(session: LabelSession) -> web.Application:
             return web.json_response({"error": str(exc)}, status=400)
         return web.json_response({"ok": True})
 
-    app = web.Application()
+    app = web.Application(middlewares=[guard_middleware(HostRule(HOST))])
     app.router.add_get("/", page)
     app.router.add_get("/api/state", state)
     app.router.add_get("/api/frame/{i}.jpg", image)

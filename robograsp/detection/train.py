@@ -14,7 +14,7 @@ from pathlib import Path
 
 import yaml
 
-from robograsp.detection.offline import ultralytics_yolo
+from robograsp.detection.offline import load_yolo, ultralytics_yolo
 from robograsp.errors import ConfigError
 
 
@@ -47,7 +47,15 @@ class DetectorTrainConfig:
             raise ConfigError(f"--data: no dataset YAML at {data} (run `robograsp detector "
                               "export` first)")
         spec = yaml.safe_load(data.read_text()) or {}
-        root = Path(spec.get("path", data.parent))
+        if not isinstance(spec, dict):
+            raise ConfigError(f"--data: {data} is not a dataset YAML (a mapping)")
+        if "download" in spec:
+            # Ultralytics runs a data.yaml's `download` entry (exec() or a shell command)
+            # when a split is missing: a dataset file must never be a program.
+            raise ConfigError(f"--data: {data} has a 'download' entry, which Ultralytics "
+                              "would run as code; datasets come from `robograsp detector "
+                              "export` (keys: path, train, val, names)")
+        root = _dataset_root(data, spec)
         for split in ("train", "val"):
             images = root / str(spec.get(split, f"images/{split}"))
             if not images.is_dir() or not any(images.iterdir()):
@@ -76,9 +84,28 @@ class DetectorTrainResult:
                 "weights": str(self.weights), "seconds": round(self.seconds, 1)}
 
 
+def _dataset_root(data: Path, spec: dict) -> Path:
+    return Path(spec.get("path", data.parent))
+
+
+def _drop_label_caches(data: Path) -> None:
+    """Delete Ultralytics' `*.cache` label caches under the dataset: it reads them with
+    np.load(allow_pickle=True), so a cache it did not write itself (a downloaded dataset)
+    could run code. It rebuilds them from the label files in seconds."""
+    root = _dataset_root(data, yaml.safe_load(data.read_text()) or {})
+    if root.is_dir():
+        for cache in root.rglob("*.cache"):
+            cache.unlink(missing_ok=True)
+
+
 def train_detector(cfg: DetectorTrainConfig, verbose: bool = True) -> DetectorTrainResult:
-    yolo = ultralytics_yolo()
-    model = yolo(str(cfg.weights) if cfg.weights else cfg.model, task="detect")
+    """Train, then validate best.pt. `cfg.weights` (and best.pt) load through the safe
+    loader (load_yolo): a file that would run code raises UnsafeWeightsError unread."""
+    if cfg.weights is not None:
+        model = load_yolo(cfg.weights, "--weights")
+    else:
+        model = ultralytics_yolo()(cfg.model, task="detect")
+    _drop_label_caches(cfg.data)
     start = time.monotonic()
     cfg.out.mkdir(parents=True, exist_ok=True)
     model.train(
@@ -91,7 +118,7 @@ def train_detector(cfg: DetectorTrainConfig, verbose: bool = True) -> DetectorTr
     best = cfg.out / "weights" / "best.pt"
     if not best.is_file():
         raise ConfigError(f"training finished without {best}")
-    metrics = yolo(str(best), task="detect").val(
+    metrics = load_yolo(best, "trained weights").val(
         data=str(cfg.data), imgsz=cfg.imgsz, device=cfg.device, plots=False,
         verbose=False, workers=0, split="val", project=str(cfg.out.resolve().parent),
         name=f"{cfg.out.name}_val", exist_ok=True)

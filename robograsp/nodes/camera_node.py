@@ -17,6 +17,7 @@ import numpy as np
 import zenoh
 
 from robograsp.bus.protocol import CameraFrame, Keys
+from robograsp.data import image_guard
 from robograsp.errors import ConfigError
 from robograsp.geometry import FloatArray
 
@@ -76,12 +77,14 @@ def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
     return buf.tobytes()
 
 
-def decode_jpeg(data: bytes) -> np.ndarray:
-    """(H, W, 3) uint8 RGB from JPEG bytes; ValueError if they are not a JPEG."""
-    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise ValueError("payload is not a decodable JPEG")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+def decode_jpeg(data: bytes, width: int | None = None, height: int | None = None, *,
+                where: str = "camera frame") -> np.ndarray:
+    """(H, W, 3) uint8 RGB from a peer's JPEG bytes, its header checked first against the
+    declared width x height [px] and the size limits (robograsp.data.image_guard).
+
+    Raises FrameError (a RoboGraspError) naming `where` and the reason.
+    """
+    return image_guard.decode_jpeg(data, width, height, where=where)
 
 
 def frames_of(image: CameraImage, seq: int, quality: int) -> list[CameraFrame]:

@@ -14,12 +14,15 @@ action layout, normalisers, model + EMA weights, optimiser and LR-scheduler stat
 from __future__ import annotations
 
 import os
+import pickle
+import warnings
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from robograsp.errors import ConfigError
+from robograsp.unpickle import refusal
 
 FORMAT = "robograsp-policy"
 VERSION = 1
@@ -64,10 +67,25 @@ def load(path: str | Path, expect_policy: str | None = None,
     """Load and validate a checkpoint; `expect_policy` ("dp"/"robograsp") must match."""
     p = resolve(path)
     try:
-        state = torch.load(p, map_location=map_location, weights_only=True)
-    except Exception as exc:  # a truncated or foreign file raises many different types
-        raise CheckpointError(f"checkpoint {p}: unreadable ({type(exc).__name__}: {exc})") \
-            from None
+        # weights_only: tensors and plain values only. A pickle that names any other
+        # callable (os.system, a class of the sender's) is refused before it can run.
+        with warnings.catch_warnings():  # torch's note on a foreign pickle protocol
+            warnings.filterwarnings("ignore", message="Detected pickle protocol")
+            state = torch.load(p, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        reason = refusal(exc) or "not a pickle of tensors"
+        if reason.startswith("unpickling it would call"):
+            raise CheckpointError(f"checkpoint {p}: refused ({reason}): it holds more "
+                                  "than tensors and plain values and could run code if "
+                                  "unpickled, so it was not loaded") from None
+        # Junk bytes and foreign pickle opcodes alike: nothing was run, nothing loaded.
+        raise CheckpointError(f"checkpoint {p}: unreadable, not loaded ({reason}); a "
+                              "RoboGrasp checkpoint holds only tensors and plain "
+                              "values") from None
+    except Exception as exc:  # noqa: BLE001 - a truncated or foreign file raises many types
+        lines = str(exc).strip().splitlines()
+        raise CheckpointError(f"checkpoint {p}: unreadable ({type(exc).__name__}: "
+                              f"{lines[0] if lines else ''})") from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise CheckpointError(f"checkpoint {p}: not a RoboGrasp policy checkpoint")
     if state.get("version") != VERSION:

@@ -63,6 +63,14 @@ class CameraRig(abc.ABC):
         """Per remote camera: liveliness, rate and counters (empty for in-process rigs)."""
         return {}
 
+    # Frames from the bus refused since start (count, and the newest reason); in-process
+    # rigs render their own frames and never refuse one.
+    last_bad_frame: str = ""
+
+    @property
+    def bad_frames(self) -> int:
+        return 0
+
     @abc.abstractmethod
     def start(self) -> None: ...
 

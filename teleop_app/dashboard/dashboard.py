@@ -16,9 +16,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import viser
 
+from robograsp.detection.draw import draw_boxes
 from robograsp.errors import RoboGraspError
 from robograsp.tasks.registry import TASKS
-from robograsp.detection.draw import draw_boxes
 from teleop_app.dashboard.control_panel import ControlPanel
 from teleop_app.dashboard.jobs_panel import JobsPanel
 from teleop_app.dashboard.policy_panel import PolicyPanel
@@ -118,7 +118,7 @@ class Dashboard:
             self.rerecord_btn = gui.add_button("Re-record", icon="refresh")
             self.start_btn.on_click(lambda _: self._guard(app.start_recording))
             self.stop_btn.on_click(lambda _: self._guard(
-                lambda: app.stop_and_save(self.outcome.value)))
+                lambda: app.stop_and_save(self.outcome.value, wait=0.0)))  # never waits
             self.discard_btn.on_click(lambda _: self._guard(app.discard))
             self.rerecord_btn.on_click(lambda _: self._guard(app.rerecord))
             self.saved_md = gui.add_markdown("no episodes saved yet")
@@ -287,7 +287,7 @@ class Dashboard:
         self.start_btn.disabled = s["recording"]
         for button in (self.stop_btn, self.discard_btn):
             button.disabled = not s["recording"]
-        state = "● REC" if s["recording"] else "idle"
+        state = "● REC" if s["recording"] else s["recorder_state"]  # or "writer stalled"
         self.rec_md.content = (
             f"**{state}** {s['episode_seconds']:.1f} s · {s['frames']} frames · "
             f"{s['dropped_frames']} dropped  \n{s['message']}")
@@ -322,6 +322,8 @@ def _nodes_markdown(arm_connected: bool, nodes: dict[str, dict[str, object]]) ->
             state = f"**STALE** (last {n['age_ms']} ms ago)"
         else:
             state = "**MISSING**"
+        if n.get("bad_frames"):  # cameras: frames refused and dropped
+            state += f" · {n['bad_frames']} bad frames"
         lines.append(f"`{name}` {state}")
     head = "" if arm_connected else "  \n**Arm not connected: teleop disabled**"
     return head + "  \n**Bus** " + " · ".join(lines)

@@ -7,8 +7,9 @@ the same token rule applies as for /api/status:
     GET    /api/jobs/{id}/metrics    {"step": [...], "loss": [...]} of a train job
     DELETE /api/jobs/{id}            cancel: the process and its children end -> job
 
-Errors are JSON {"error": "..."}: 400 for a bad body or a command off the allow-list,
-404 for an unknown id.
+Errors are JSON {"error": "..."}: 400 for a bad body, a command off the allow-list or an
+argument refused (a path outside the data roots, a number out of bounds: commands.py),
+404 for an unknown id, 429 when max_pending jobs are already queued or running.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import Any
 from aiohttp import web
 
 from teleop_app.jobs.commands import JobError, UnknownJobError
+from teleop_app.jobs.errors import QueueFullError
 from teleop_app.jobs.manager import JobManager
 
 MAX_BODY_BYTES = 256 * 1024
@@ -48,6 +50,8 @@ class JobsAPI:
         loop = asyncio.get_running_loop()
         try:
             job = await loop.run_in_executor(None, self.manager.submit, body["command"])
+        except QueueFullError as exc:
+            return _error(429, str(exc))
         except JobError as exc:
             return _error(400, str(exc))
         return web.json_response({"id": job.id, "state": job.state}, status=201)

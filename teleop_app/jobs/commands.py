@@ -4,7 +4,9 @@ A job's command is a list of `robograsp` CLI arguments (without the program name
 the allow-listed subcommands are accepted; the arguments are parsed by the real
 `robograsp` parser up front, so a typo fails at submission with argparse's own message
 instead of minutes later in a log. Where a command would write to a default folder, the
-job gets its own (`<jobs_dir>/<id>/...`), so its progress and results can be found.
+job gets its own (`<jobs_dir>/<id>/...`), so its progress and results can be found. Every
+option of the parsed command is then vetted (options.py): paths confined to the app's data
+roots (confine.py), numbers bounded, unknown kinds of option refused.
 """
 
 from __future__ import annotations
@@ -15,23 +17,16 @@ import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from robograsp.errors import RoboGraspError
+from teleop_app.jobs.confine import DataRoots, PathRules
+from teleop_app.jobs.errors import CommandNotAllowedError, JobError, UnknownJobError
+from teleop_app.jobs.options import check_options
+
+__all__ = ["ALLOWED", "CommandNotAllowedError", "JobCommand", "JobError", "UnknownJobError",
+           "command_kind", "prepare"]
 
 ALLOWED = ("train", "detector train", "detector label", "eval", "reproduce")
 MAX_ARGS = 200
 MAX_ARG_CHARS = 4096
-
-
-class JobError(RoboGraspError):
-    """A job request is invalid, or a job cannot be found or changed."""
-
-
-class CommandNotAllowedError(JobError):
-    """The command is not one of ALLOWED, or its arguments do not parse."""
-
-
-class UnknownJobError(JobError):
-    """No job has this id."""
 
 
 @dataclass(frozen=True)
@@ -71,13 +66,11 @@ def _check_strings(argv: object) -> list[str]:
     return list(argv)
 
 
-def _parse(argv: list[str]) -> argparse.Namespace:
-    from robograsp.cli import build_parser
-
+def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespace:
     err = io.StringIO()
     try:
         with contextlib.redirect_stderr(err):
-            return build_parser().parse_args(argv)
+            return parser.parse_args(argv)
     except SystemExit:
         lines = [ln for ln in err.getvalue().strip().splitlines() if ln.strip()]
         reason = lines[-1] if lines else "invalid arguments"
@@ -88,50 +81,55 @@ def _has(argv: list[str], option: str) -> bool:
     return any(a == option or a.startswith(option + "=") for a in argv)
 
 
-def prepare(argv: object, job_dir: Path, cwd: Path) -> JobCommand:
+def prepare(argv: object, job_dir: Path, cwd: Path, roots: DataRoots) -> JobCommand:
     """Validate `argv` and add the job's output paths. `job_dir`: this job's folder;
-    `cwd`: where the subprocess runs (relative paths in `argv` are relative to it)."""
+    `cwd`: where the subprocess runs (relative paths in `argv` are relative to it);
+    `roots`: the folders the job may touch (every path option is checked against them,
+    every number bounded: options.py). CommandNotAllowedError names what is refused."""
+    from robograsp.cli import build_parser
+
     args = _check_strings(argv)
     kind = command_kind(args)
-    ns = _parse(args)
-    out: dict[str, str | list[str]] = {}
-    total: int | None = None
-    tasks: tuple[str, ...] = ()
+    parser = build_parser()
+    ns = _parse(parser, args)
+    if kind == "train" and ns.out is None:
+        args += ["--out", str(job_dir / "run")]
+    elif kind == "detector train" and not _has(args, "--out"):
+        args += ["--out", str(job_dir / "detector")]
+    elif kind == "eval" and ns.out is None:
+        args += ["--out", str(job_dir / "eval.json")]
+    if kind != "reproduce" and not _has(args, "--json"):
+        args.append("--json")
+    # Vet what the subprocess will parse: the final argument list, defaults included
+    # (abbreviations such as --ou and repeated options resolve as argparse resolves them).
+    ns = _parse(parser, args)
+    check_options(parser, kind, ns, PathRules(roots, cwd))
+    return JobCommand(kind, tuple(args), *_outputs(kind, ns, cwd))
 
+
+def _outputs(kind: str, ns: argparse.Namespace, cwd: Path
+             ) -> tuple[dict[str, str | list[str]], int | None, tuple[str, ...]]:
+    """(outputs, total, tasks) of a parsed command: the paths it writes, what progress
+    counts to (steps, epochs, rollouts) and the tasks of a reproduce run."""
     def absolute(p: Path) -> str:
         return str(p if p.is_absolute() else (cwd / p))
 
     if kind == "train":
-        if ns.out is None:
-            ns.out = job_dir / "run"
-            args += ["--out", str(ns.out)]
         run = Path(absolute(Path(ns.out)))
-        out = {"run_dir": str(run), "checkpoint": str(run / "checkpoints" / "last.pt"),
-               "metrics": str(run / "metrics.jsonl"), "config": str(run / "config.json")}
-        total = ns.steps
-    elif kind == "detector train":
-        if not _has(args, "--out"):
-            ns.out = job_dir / "detector"
-            args += ["--out", str(ns.out)]
+        return ({"run_dir": str(run), "checkpoint": str(run / "checkpoints" / "last.pt"),
+                 "metrics": str(run / "metrics.jsonl"), "config": str(run / "config.json")},
+                ns.steps, ())
+    if kind == "detector train":
         run = Path(absolute(Path(ns.out)))
-        out = {"run_dir": str(run), "weights": str(run / "weights" / "best.pt"),
-               "metrics": str(run / "results.csv")}
-        total = ns.epochs
-    elif kind == "eval":
-        if ns.out is None:
-            ns.out = job_dir / "eval.json"
-            args += ["--out", str(ns.out)]
-        out = {"report": absolute(Path(ns.out))}
+        return ({"run_dir": str(run), "weights": str(run / "weights" / "best.pt"),
+                 "metrics": str(run / "results.csv")}, ns.epochs, ())
+    if kind == "eval":
+        out: dict[str, str | list[str]] = {"report": absolute(Path(ns.out))}
         if ns.video is not None:
             out["videos"] = absolute(Path(ns.video))
-        total = ns.episodes
-    elif kind == "detector label":
-        out = {"episodes": absolute(Path(ns.dir))}
-    elif kind == "reproduce":
-        root = Path(absolute(Path(ns.out)))
-        out = {"run_dir": str(root), "results": str(root / "results.md"),
-               "charts": [str(root / "tsr.png"), str(root / "gsr.png")]}
-        tasks = tuple(ns.tasks)
-    if kind != "reproduce" and not _has(args, "--json"):
-        args.append("--json")
-    return JobCommand(kind, tuple(args), out, total, tasks)
+        return out, ns.episodes, ()
+    if kind == "detector label":
+        return {"episodes": absolute(Path(ns.dir))}, None, ()
+    root = Path(absolute(Path(ns.out)))  # reproduce
+    return ({"run_dir": str(root), "results": str(root / "results.md"),
+             "charts": [str(root / "tsr.png"), str(root / "gsr.png")]}, None, tuple(ns.tasks))

@@ -6,17 +6,24 @@
 One scheduler thread starts queued jobs while fewer than `max_running` run (1 by default:
 training and detector jobs each want the whole GPU / all cores), reaps finished ones and
 refreshes progress twice a second. Each job lives in `<jobs_dir>/<id>/`: `job.json` (its
-state, rewritten on every change), `log.txt` (stdout + stderr) and the outputs of commands
-that would otherwise write to a default folder. Jobs of an earlier app session are listed
-again on start; one that was still running then is marked failed ("app stopped").
-A job's crash only ends its own process: the app reads its exit code and log.
+state, its process group and the leader's start time, rewritten on every change),
+`log.txt` (stdout + stderr) and the outputs of commands that would otherwise write to a
+default folder. A job's crash only ends its own process: the app reads its exit code and log.
+
+Bounds: a job only touches the data roots (commands.prepare), and at most `max_pending`
+jobs are queued or running at once (QueueFullError past that: HTTP 429).
+
+Jobs of an earlier app session are listed again on start. One that was still running when
+that app died is stopped, never adopted: its process group, if still alive and still the
+job's (same leader start time, same boot), gets SIGTERM then SIGKILL, and the job is
+marked failed ("app stopped; job stopped on restart"). Adopting it would mean following a
+process that is not our child (no exit code, no reliable end), for output nobody watched.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -28,11 +35,24 @@ from typing import Any
 
 from teleop_app.jobs import progress as prog
 from teleop_app.jobs.commands import JobCommand, JobError, UnknownJobError, prepare
+from teleop_app.jobs.confine import DataRoots
+from teleop_app.jobs.errors import QueueFullError
+from teleop_app.jobs.procs import (
+    TERM_GRACE_S,
+    boot_id,
+    group_alive,
+    kill_group,
+    proc_info,
+    stop_orphan,
+)
+
+__all__ = ["FINISHED", "STATES", "TERM_GRACE_S", "Job", "JobManager", "group_alive"]
 
 STATES = ("queued", "running", "done", "failed", "cancelled")
 FINISHED = ("done", "failed", "cancelled")
 POLL_S = 0.5
-TERM_GRACE_S = 5.0  # SIGTERM, then SIGKILL after this long [s]
+MAX_PENDING = 16  # jobs queued + running at once; POST /api/jobs answers 429 past it
+STOPPED_ON_RESTART = "app stopped; job stopped on restart"
 JOB_FILE = "job.json"
 LOG_FILE = "log.txt"
 
@@ -57,6 +77,13 @@ class Job:
     error: str | None = None
     total: int | None = None
     tasks: list[str] = field(default_factory=list)
+    # The running job's process group (= its pid) and the leader's start time in clock
+    # ticks after boot `boot_id`: enough to find it again, and never a reused pid, after
+    # the app died. owner: [pid, start] of the app process that runs it.
+    pgid: int | None = None
+    proc_start: int | None = None
+    boot_id: str | None = None
+    owner: list[int] | None = None
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -71,13 +98,23 @@ class JobManager:
     """Runs allow-listed `robograsp` commands as subprocesses; thread-safe."""
 
     def __init__(self, jobs_dir: Path, max_running: int = 1, cwd: Path | None = None,
-                 python: str = sys.executable, env: dict[str, str] | None = None) -> None:
+                 python: str = sys.executable, env: dict[str, str] | None = None, *,
+                 recordings: Path | None = None, data_roots: tuple[Path, ...] = (),
+                 max_pending: int = MAX_PENDING) -> None:
         """jobs_dir: where each job's folder goes; max_running: jobs run at once (the rest
-        queue); cwd: where commands run (relative paths in them are relative to it)."""
+        queue); cwd: where commands run (relative paths in them are relative to it);
+        recordings, data_roots: with jobs_dir, the only folders a job may read or write;
+        max_pending: jobs queued + running at most (submit raises QueueFullError past it).
+        Jobs a dead app left running are stopped here (see the module docstring)."""
         if max_running < 1:
             raise JobError(f"--max-jobs must be >= 1, got {max_running}")
+        if max_pending < max_running:
+            raise JobError(f"max_pending ({max_pending}) must be >= --max-jobs "
+                           f"({max_running})")
         self.jobs_dir = Path(jobs_dir).resolve()
+        self.roots = DataRoots(self.jobs_dir, recordings, tuple(data_roots))
         self.max_running = max_running
+        self.max_pending = max_pending
         self.cwd = Path(cwd or Path.cwd()).resolve()
         self.python = python
         self.env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
@@ -92,15 +129,21 @@ class JobManager:
 
     # --- public API ---------------------------------------------------------------------
     def submit(self, command: object) -> Job:
-        """Queue a job; CommandNotAllowedError (a JobError) names what is wrong."""
+        """Queue a job; CommandNotAllowedError / JobPathError name the argument at fault,
+        QueueFullError says the queue is full (all JobErrors)."""
         job_id = time.strftime("%Y%m%d-%H%M%S-") + uuid.uuid4().hex[:6]
         job_dir = self.jobs_dir / job_id
-        cmd = prepare(command, job_dir, self.cwd)
-        job_dir.mkdir(parents=True, exist_ok=True)
+        cmd = prepare(command, job_dir, self.cwd, self.roots)
         job = Job(id=job_id, command=list(cmd.argv), kind=cmd.kind,
                   log=str(job_dir / LOG_FILE), outputs=dict(cmd.outputs), total=cmd.total,
                   tasks=list(cmd.tasks))
-        with self._lock:
+        with self._lock:  # count and insert under one lock: concurrent POSTs cannot overshoot
+            pending = sum(1 for j in self._jobs.values() if j.state in ("queued", "running"))
+            if pending >= self.max_pending:
+                raise QueueFullError(f"{pending} jobs are queued or running, the most this "
+                                     f"app takes ({self.max_pending}); wait for one to "
+                                     "finish or cancel one")
+            job_dir.mkdir(parents=True, exist_ok=True)
             self._jobs[job_id] = job
             self._commands[job_id] = cmd
             self._save(job)
@@ -133,7 +176,7 @@ class JobManager:
             elif job.state == "running":
                 job.error = "cancelled"
         if proc is not None and proc.poll() is None:
-            _kill_group(proc)
+            kill_group(proc)
             with self._lock:
                 self._reap(job_id, cancelled=True)
         return self.get(job_id)
@@ -208,6 +251,10 @@ class JobManager:
             return
         self._procs[job.id] = proc
         job.state, job.pid, job.started = "running", proc.pid, time.time()
+        info, me = proc_info(proc.pid), proc_info(os.getpid())
+        job.pgid, job.boot_id = proc.pid, boot_id()  # own session: group id = its pid
+        job.proc_start = info.start if info is not None else None
+        job.owner = [me.pid, me.start] if me is not None else None
         self._save(job)
 
     def _refresh(self, job: Job) -> None:
@@ -270,41 +317,36 @@ class JobManager:
             except (OSError, ValueError, TypeError):
                 continue
             if job.state not in FINISHED:
-                job.error = "app stopped while the job was " + job.state
+                if _owner_alive(job):
+                    continue  # another live app on this jobs folder runs it: not ours
+                job.error = self._end_orphan(job)
                 job.state, job.finished = "failed", job.finished or time.time()
                 self._save(job)
             self._jobs[job.id] = job
 
-
-def _kill_group(proc: subprocess.Popen[bytes]) -> None:
-    """SIGTERM the job's process group (its pid: it leads its own session), SIGKILL what
-    is left after TERM_GRACE_S, and reap the leader."""
-    pgid = proc.pid
-    _signal_group(pgid, signal.SIGTERM)
-    deadline = time.monotonic() + TERM_GRACE_S
-    while time.monotonic() < deadline:
-        proc.poll()  # reap the leader, or its zombie keeps the group "alive"
-        if not group_alive(pgid):
-            break
-        time.sleep(0.05)
-    else:
-        _signal_group(pgid, signal.SIGKILL)
-    proc.wait()
+    @staticmethod
+    def _end_orphan(job: Job) -> str:
+        """Stop what a dead app left of `job`; the reason the job is marked failed."""
+        if job.state != "running" or job.pgid is None:
+            return "app stopped while the job was " + job.state
+        outcome = stop_orphan(job.pgid, job.proc_start, job.boot_id)
+        if outcome == "stopped":
+            return STOPPED_ON_RESTART
+        if outcome == "foreign":
+            return (f"app stopped while the job was running (process group {job.pgid} now "
+                    "belongs to another program, left alone)")
+        return "app stopped while the job was running"
 
 
-def _signal_group(pgid: int, sig: int) -> None:
-    try:
-        os.killpg(pgid, sig)
-    except (ProcessLookupError, PermissionError):
-        pass
-
-
-def group_alive(pgid: int) -> bool:
-    """Whether any process of process group `pgid` still exists."""
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
+def _owner_alive(job: Job) -> bool:
+    """Whether the app process that ran `job` is still alive (the same process: same pid,
+    same start time, same boot), i.e. another app shares this jobs folder."""
+    if not job.owner or job.boot_id != boot_id():
         return False
-    except PermissionError:
-        return True
-    return True
+    pid, start = job.owner
+    info = proc_info(pid)
+    return info is not None and info.start == start
+
+
+# Kept for callers (tests) that end a Popen'd group themselves.
+_kill_group = kill_group

@@ -7,7 +7,8 @@ moves every *abandoned* partial file into `<out>/quarantine/` (keeping its `.hdf
 name, so dataset tools still list it as incomplete and never as an episode) with a JSON
 note beside it saying what was found, and shows a notice on the dashboard and in
 `/api/status`. Nothing is deleted: an operator may still salvage frames from a quarantined
-file by hand.
+file by hand. The recorder uses the same move (`quarantine_file`) for the episode of a
+writer process that died, hung or was killed while the app ran.
 
 A partial file is *live*, and left alone, while a writer has it open: HDF5 holds an
 exclusive `flock` on every file it has open for writing (released by the kernel when the
@@ -123,6 +124,33 @@ def _free_name(folder: Path, name: str) -> Path:
     return candidate
 
 
+def quarantine_file(partial: Path, out_dir: Path, reason: str) -> QuarantinedEpisode:
+    """Move one partial file into `out_dir/quarantine/` with a JSON note beside it.
+
+    `reason` says why, the note adds the frames readable now. Used by the start-up scan and
+    by the recorder for a writer that died, hung or was killed mid-episode (its file is
+    then no longer open anywhere). Raises OSError when the file cannot be moved.
+    """
+    steps = readable_steps(partial)
+    size = partial.stat().st_size
+    folder = out_dir / QUARANTINE_DIR
+    folder.mkdir(exist_ok=True)
+    target = _free_name(folder, partial.name)
+    reason = f"{reason}; " + ("HDF5 cannot open the file" if steps < 0
+                              else f"{steps} frames readable")
+    note = {"original": str(partial), "size_bytes": size, "steps": steps,
+            "reason": reason, "found": datetime.now(timezone.utc).isoformat()}
+    os.rename(partial, target)  # same folder tree: atomic, never copies
+    target.with_name(target.name + NOTE_SUFFIX).write_text(json.dumps(note, indent=1))
+    with contextlib.suppress(OSError):
+        fd = os.open(out_dir, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    return QuarantinedEpisode(partial, target, size, steps, reason)
+
+
 def quarantine_abandoned(out_dir: Path) -> RecoveryReport:
     """Move every abandoned `*.hdf5.partial` directly in `out_dir` into `out_dir/quarantine/`.
 
@@ -138,25 +166,9 @@ def quarantine_abandoned(out_dir: Path) -> RecoveryReport:
             if is_live(partial):
                 report.live.append(partial)
                 continue
-            steps = readable_steps(partial)
-            size = partial.stat().st_size
-            folder = out_dir / QUARANTINE_DIR
-            folder.mkdir(exist_ok=True)
-            target = _free_name(folder, partial.name)
-            reason = ("the recorder stopped before saving (crash, kill or power loss); "
-                      + ("HDF5 cannot open the file" if steps < 0
-                         else f"{steps} frames readable"))
-            note = {"original": str(partial), "size_bytes": size, "steps": steps,
-                    "reason": reason, "found": datetime.now(timezone.utc).isoformat()}
-            os.rename(partial, target)  # same folder tree: atomic, never copies
-            target.with_name(target.name + NOTE_SUFFIX).write_text(json.dumps(note, indent=1))
-            with contextlib.suppress(OSError):
-                fd = os.open(out_dir, os.O_RDONLY)
-                try:
-                    os.fsync(fd)
-                finally:
-                    os.close(fd)
-            report.quarantined.append(QuarantinedEpisode(partial, target, size, steps, reason))
+            report.quarantined.append(quarantine_file(
+                partial, out_dir,
+                "the recorder stopped before saving (crash, kill or power loss)"))
         except OSError as exc:
             report.errors.append(f"{partial.name}: {exc}")
     return report

@@ -18,14 +18,41 @@ from cryptography.x509.oid import NameOID
 DEFAULT_CERT_DIR = Path.home() / ".config" / "robograsp" / "xr-cert"
 
 
-def lan_ip() -> str | None:
-    """This machine's address on its default route's interface, if it has one."""
+def _default_route_interface() -> str | None:
+    """The interface of the IPv4 default route (Linux: /proc/net/route)."""
     try:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.connect(("10.255.255.255", 1))  # no packet is sent; picks the LAN interface
-            return str(s.getsockname()[0])
+        lines = Path("/proc/net/route").read_text().splitlines()[1:]
     except OSError:
         return None
+    for line in lines:
+        fields = line.split()
+        if len(fields) > 1 and fields[1] == "00000000":
+            return fields[0]
+    return None
+
+
+def _interface_ipv4(name: str) -> str | None:
+    """An interface's IPv4 address by ioctl (SIOCGIFADDR); nothing goes on the network."""
+    import fcntl
+    import struct
+
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            packed = fcntl.ioctl(s.fileno(), 0x8915, struct.pack("256s", name.encode()[:15]))
+    except OSError:
+        return None
+    return socket.inet_ntoa(packed[20:24])
+
+
+def lan_ip() -> str | None:
+    """This machine's address on its default route's interface, if it has one (for the
+    URLs printed at start). Read from the interface, not found by connecting a socket
+    somewhere: the app opens no connection it does not need."""
+    name = _default_route_interface()
+    address = _interface_ipv4(name) if name is not None else None
+    if address is None or ipaddress.ip_address(address).is_loopback:
+        return None
+    return address
 
 
 def _local_names() -> tuple[list[str], list[str]]:

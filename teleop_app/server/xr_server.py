@@ -8,8 +8,11 @@ Served by aiohttp on its own thread and event loop:
     GET /api/status   JSON status of the app
     /api/jobs ...     background jobs (teleop_app/jobs/api.py), added through `routes`
 HTTPS with a self-signed certificate by default (WebXR needs a secure context); plain
-HTTP with --xr-http (for localhost or `adb reverse`). Off loopback every path needs the
-token; requests without it get 401, a WebSocket without it is refused before upgrade.
+HTTP with --xr-http (for localhost or `adb reverse`). Every request first passes
+robograsp/http_guard.py (a foreign Host, a foreign Origin, a cross-site request or a
+non-JSON action gets 403: docs/security.md); then, when a token is required, every path
+but the static assets needs it (401 without; a WebSocket is refused before upgrade). A
+page opened with `?token=` gets the token as a cookie and is redirected without it.
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ from typing import Any
 
 from aiohttp import WSMsgType, web
 
-from teleop_app.security import AccessPolicy
+from robograsp.http_guard import HostRule, guard_middleware
+from teleop_app.security import AccessPolicy, token_redirect
 from teleop_app.server.background import BackgroundServer
 from teleop_app.teleop.keyboard import KeyPress, is_command_message, parse_key
 from teleop_app.teleop.operator import Client, OperatorSeat
@@ -46,11 +50,14 @@ class XRServer:
                  status: StatusProvider, ssl_context: ssl.SSLContext | None,
                  on_key: KeyHandler | None = None, web_dir: Path = WEB_DIR,
                  on_pose: PoseForwarder | None = None,
-                 routes: tuple[RouteHook, ...] = (), seat: OperatorSeat | None = None
-                 ) -> None:
+                 routes: tuple[RouteHook, ...] = (), seat: OperatorSeat | None = None,
+                 hosts: HostRule | None = None) -> None:
         """on_pose: called with each valid pose message from the operator (the zenoh bus);
         routes: hooks that add more API routes (behind the same token check); seat: who
-        may control (a private one when not given)."""
+        may control (a private one when not given); hosts: the Host names to answer to
+        (default: loopback names and `host`)."""
+        self.hosts = hosts if hosts is not None else HostRule(host)
+        self.refused = 0  # requests the browser rules (http_guard) turned away
         self.seat = seat if seat is not None else OperatorSeat()
         self._connections = 0
         self.host, self.port = host, port
@@ -71,18 +78,28 @@ class XRServer:
     @web.middleware
     async def _auth(self, request: web.Request, handler: Any) -> web.StreamResponse:
         public = request.path.startswith(PUBLIC_PREFIX)
-        if not public and not self.policy.allows(request.query, request.headers):
+        if not public and not self.policy.allows(request.query, request.headers,
+                                                 request.cookies):
             return web.json_response({"error": "missing or wrong token"}, status=401)
         response: web.StreamResponse = await handler(request)
         return response
 
+    def _on_refuse(self, reason: str) -> None:
+        self.refused += 1
+        self.last_reject_reason = reason
+
+    def _page(self, request: web.Request, name: str) -> web.StreamResponse:
+        if "token" in request.query and self.policy.required:
+            # Trade the URL's token for the cookie, and drop it from the address bar.
+            return token_redirect(request.rel_url, self.policy,
+                                  secure=self.ssl_context is not None)
+        return web.FileResponse(self.web_dir / name, headers={"Cache-Control": "no-store"})
+
     async def _index(self, request: web.Request) -> web.StreamResponse:
-        return web.FileResponse(self.web_dir / "index.html",
-                                headers={"Cache-Control": "no-store"})
+        return self._page(request, "index.html")
 
     async def _keyboard(self, request: web.Request) -> web.StreamResponse:
-        return web.FileResponse(self.web_dir / "keyboard.html",
-                                headers={"Cache-Control": "no-store"})
+        return self._page(request, "keyboard.html")
 
     async def _status(self, request: web.Request) -> web.Response:
         return web.json_response(self.status())
@@ -143,7 +160,9 @@ class XRServer:
             await asyncio.sleep(0.2)
 
     def _app(self) -> web.Application:
-        app = web.Application(middlewares=[self._auth], client_max_size=MAX_MESSAGE_BYTES * 4)
+        app = web.Application(middlewares=[guard_middleware(self.hosts, self._on_refuse),
+                                           self._auth],
+                              client_max_size=MAX_MESSAGE_BYTES * 4)
         app.router.add_get("/", self._index)
         app.router.add_get("/keyboard", self._keyboard)
         app.router.add_get("/ws", self._ws)

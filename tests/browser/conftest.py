@@ -8,8 +8,6 @@ the real WebSocket into the real control loop, and the arm is the MuJoCo twin.
 
 from __future__ import annotations
 
-import os
-
 import json
 import socket
 import time
@@ -20,11 +18,10 @@ from typing import Any
 
 import pytest
 
+from tests.chromium import CHROMIUM, CHROMIUM_ARGS, missing  # noqa: F401  (shared)
+
 HERE = Path(__file__).resolve().parent
 IWER_JS = HERE / "node_modules" / "iwer" / "build" / "iwer.min.js"
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-                 "--enable-unsafe-swiftshader", "--disable-background-networking"]
 
 
 def _free_port() -> int:
@@ -41,17 +38,26 @@ def _two_free_ports() -> tuple[int, int]:
     return a, b
 
 
+LAN_TOKEN = "lan-mode-token-0123456789"
+
+
 class RunningApp:
-    """A started TeleopApp plus helpers to read its /api/status."""
+    """A started TeleopApp plus helpers to read its /api/status. The URLs always name
+    127.0.0.1: tests reach loopback only, even when the app listens on 0.0.0.0."""
 
     def __init__(self, app: Any, out: Path) -> None:
         self.app = app
         self.out = out
         self.xr_port = app.cfg.xr_port
-        self.urls = app.urls()
+        suffix = app.policy.url_suffix()
+        scheme = "https" if app.xr_server.ssl_context else "http"
+        self.urls = {"dashboard": f"http://127.0.0.1:{app.cfg.port}/{suffix}",
+                     "headset": f"{scheme}://127.0.0.1:{self.xr_port}/{suffix}",
+                     "keyboard": f"{scheme}://127.0.0.1:{self.xr_port}/keyboard{suffix}"}
         self.dashboard_url = self.urls["dashboard"]
         self.headset_url = self.urls["headset"]
-        self.status_url = f"http://127.0.0.1:{self.xr_port}/api/status"
+        self.keyboard_url = self.urls["keyboard"]
+        self.status_url = f"http://127.0.0.1:{self.xr_port}/api/status{suffix}"
 
     def status(self) -> dict[str, Any]:
         with urllib.request.urlopen(self.status_url, timeout=5.0) as r:
@@ -72,13 +78,17 @@ class RunningApp:
 
 
 @pytest.fixture
-def teleop_app(tmp_path: Path) -> Iterator[RunningApp]:
+def teleop_app(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[RunningApp]:
+    """The app on loopback with no token; parametrised "lan-token" (indirect=True): bound
+    to 0.0.0.0 with a token, as a lab runs it for a headset on the LAN."""
     from teleop_app.app import TeleopApp
     from teleop_app.config import AppConfig
 
+    mode = getattr(request, "param", "loopback")
+    lan = {"host": "0.0.0.0", "token": LAN_TOKEN} if mode == "lan-token" else {}
     port, xr_port = _two_free_ports()
     cfg = AppConfig(sim=True, task="pick_big", xr_http=True, port=port, xr_port=xr_port,
-                    out=tmp_path / "rec", cert_dir=tmp_path / "certs")
+                    out=tmp_path / "rec", cert_dir=tmp_path / "certs", **lan)
     app = TeleopApp(cfg)
     try:
         app.start()
@@ -91,32 +101,10 @@ def teleop_app(tmp_path: Path) -> Iterator[RunningApp]:
         app.stop()
 
 
-def _missing(reason: str) -> None:
-    """Skip on a developer machine; fail in CI (.ci/run sets ROBOGRASP_REQUIRE_BROWSER=1),
-    where a silently skipped browser test would hide a broken dashboard."""
-    if os.environ.get("ROBOGRASP_REQUIRE_BROWSER") == "1":
-        pytest.fail(reason)
-    pytest.skip(reason)
-
-
-@pytest.fixture(scope="session")
-def browser() -> Iterator[Any]:
-    sync_api = pytest.importorskip("playwright.sync_api",
-                                   reason="playwright (python) is not installed")
-    if not CHROMIUM.exists():
-        _missing(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
-    with sync_api.sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
-
-
 @pytest.fixture
 def iwer_js() -> str:
     if not (HERE / "node_modules").is_dir():
-        _missing(f"IWER not installed: {HERE / 'node_modules'} is absent; "
+        missing(f"IWER not installed: {HERE / 'node_modules'} is absent; "
                  f"run `npm ci --prefix {HERE}`")
     # node_modules present but no IWER build: a broken install, not a reason to skip.
     assert IWER_JS.exists(), f"{IWER_JS} is missing; re-run `npm ci` in {HERE}"

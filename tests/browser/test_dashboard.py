@@ -48,6 +48,7 @@ def _robograsp_cli() -> str:
     return found
 
 
+@pytest.mark.parametrize("teleop_app", ["loopback", "lan-token"], indirect=True)
 def test_record_episode_from_dashboard(teleop_app: Any, browser: Any, tmp_path: Path) -> None:
     app = teleop_app
     context = browser.new_context(viewport={"width": 1280, "height": 1150})
@@ -128,12 +129,13 @@ def test_dashboard_behind_the_token_proxy(browser: Any, tmp_path: Path) -> None:
         app.stop()
 
 
+@pytest.mark.parametrize("teleop_app", ["loopback", "lan-token"], indirect=True)
 def test_keyboard_page_jogs_the_target_and_records(teleop_app: Any, browser: Any) -> None:
     app = teleop_app
     context = browser.new_context()
     page = context.new_page()
     try:
-        page.goto(f"http://127.0.0.1:{app.app.cfg.xr_port}/keyboard")
+        page.goto(app.keyboard_url)
         page.get_by_text("ee=").wait_for(timeout=10_000)  # status arrived: socket is open
         start = app.status()["ee_pos"]
         for key in ["w"] * 5 + ["d"] * 3 + ["r"] * 2:

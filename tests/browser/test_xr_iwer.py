@@ -106,6 +106,7 @@ def _button(page: Any, name: str, value: float) -> None:
                   [name, value])
 
 
+@pytest.mark.parametrize("teleop_app", ["loopback", "lan-token"], indirect=True)
 def test_clutch_moves_arm_by_controller_displacement(teleop_app: Any, headset: Any) -> None:
     page, app = headset, teleop_app
     s = app.status()

@@ -57,8 +57,13 @@ class AppProcess:
                 "--port", str(self.port), "--xr-port", str(self.xr_port), "--out", str(out),
                 "--cert-dir", str(tmp / "certs"), "--fps", str(fps),
                 "--jobs-dir", str(tmp / "jobs")]
-        if token is not None:
-            args += ["--token", token]
+        if token is not None:  # from a file, as a lab would (--token shows in `ps`)
+            token_file = tmp / f"token-{self.xr_port}"
+            token_file.write_text(token + "\n")
+            token_file.chmod(0o600)
+            args += ["--token-file", str(token_file)]
+        elif host in ("127.0.0.1", "localhost", "::1"):
+            args.append("--no-token")  # else teleop-app makes one; test_access reads it
         args += list(extra_args)
         cmd = ([sys.executable, "-c", DEBUG_MAIN, *args] if debug_logging
                else [sys.executable, "-m", "teleop_app.cli", *args])
@@ -163,11 +168,21 @@ class AppProcess:
         return self.wait_for(lambda s: not s["recording"] and s["episodes_saved"] > saved)
 
 
+class _NoRedirect(urllib.request.HTTPRedirectHandler):
+    def redirect_request(self, *args: object, **kwargs: object) -> None:
+        return None  # a redirect (a page trading ?token= for its cookie) is the answer
+
+
 def http_status(url: str, headers: dict[str, str] | None = None,
                 method: str = "GET", body: bytes | None = None) -> int:
-    req = urllib.request.Request(url, headers=headers or {}, method=method, data=body)
+    """The status of one request (redirects not followed; a body is sent as JSON, as the
+    app's own pages send actions)."""
+    headers = dict(headers or {})
+    if body is not None:
+        headers.setdefault("Content-Type", "application/json")
+    req = urllib.request.Request(url, headers=headers, method=method, data=body)
     try:
-        with urllib.request.urlopen(req, timeout=5) as r:
+        with urllib.request.build_opener(_NoRedirect).open(req, timeout=5) as r:
             return int(r.status)
     except urllib.error.HTTPError as exc:
         return int(exc.code)

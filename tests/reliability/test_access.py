@@ -53,8 +53,11 @@ def test_every_path_needs_the_token_and_the_token_stays_out_of_the_logs(
                                    body) == 401
             good = http_status(f"{url}?token={token}", method=method, body=body)
             assert good not in (401, 403), (method, url, good)  # 200, 201, 404 (no such job)
-            assert http_status(url, {"Authorization": f"Bearer {token}"}, method,
-                               body) not in (401, 403)
+            # A Referer carrying the token (a page opened from a ?token= URL) must not
+            # reach viser's DEBUG header log either.
+            assert http_status(url, {"Authorization": f"Bearer {token}",
+                                     "Referer": f"http://127.0.0.1:{app.port}/?token={token}"},
+                               method, body) not in (401, 403)
         for url in websockets:
             assert run_async(_ws_status(url)) == 401, url
             for bad in wrong:

@@ -9,7 +9,6 @@ and moves it."""
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import time
@@ -27,18 +26,6 @@ from tests.teleop_app.conftest import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 SECRET = "s3cret-bus-token"
-
-
-def _lan_address() -> str:
-    """This machine's first non-loopback IPv4 address, or loopback if it has none (zenoh
-    enforces the credentials on any link, so the test still means the same)."""
-    try:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.connect(("192.0.2.254", 9))  # no packet is sent: this only picks a route
-            address = s.getsockname()[0]
-    except OSError:
-        return "127.0.0.1"
-    return address if not address.startswith("127.") else "127.0.0.1"
 
 
 def _write(path: Path, config: dict) -> Path:
@@ -117,8 +104,9 @@ def _arm_reachable(session, keys: Keys, seconds: float) -> tuple[bool, np.ndarra
 
 
 def test_only_a_peer_with_the_bus_credentials_reaches_the_arm(tmp_path: Path) -> None:
-    host = _lan_address()
-    endpoint = f"tcp/{host}:{free_port()}"
+    # Loopback: tests send no packet off this machine, and zenoh checks the credentials on
+    # every link, so a loopback listener proves what a LAN one would.
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     prefix = f"test-{uuid.uuid4().hex[:12]}"
     creds = tmp_path / "credentials.txt"
     creds.write_text(f"operator:{SECRET}\n")

@@ -36,8 +36,15 @@ def test_proxy_refuses_requests_and_websockets_without_the_token(tmp_path: Path)
             with pytest.raises(aiohttp.WSServerHandshakeError) as err:
                 await session.ws_connect(f"ws://127.0.0.1:{port}/")
             assert err.value.status == 401
-            async with session.get(f"{base}/?token={token}") as r:
-                assert r.status == 200 and "robograsp_token" in r.cookies
+            async with session.get(f"{base}/?token={token}&x=1",
+                                   allow_redirects=False) as r:
+                # The token is traded for the cookie and dropped from the URL.
+                assert r.status == 303 and "robograsp_token" in r.cookies
+                assert r.headers["Location"] == "/?x=1"
+                cookie = r.cookies["robograsp_token"]
+                assert cookie["httponly"] and cookie["samesite"] == "Strict"
+            async with session.get(f"{base}/") as r:
+                assert r.status == 200
             # The cookie now authorises the same client's WebSocket (what the page does).
             async with session.ws_connect(f"ws://127.0.0.1:{port}/") as ws:
                 assert not ws.closed

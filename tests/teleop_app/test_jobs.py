@@ -14,7 +14,7 @@ import sys
 import time
 import urllib.error
 import urllib.request
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ import pytest
 from robograsp.collect import CollectConfig, collect
 from teleop_app.app import TeleopApp
 from teleop_app.jobs.commands import CommandNotAllowedError, prepare
+from teleop_app.jobs.confine import DataRoots
 from teleop_app.jobs.manager import JobManager, _kill_group, group_alive
 from tests.teleop_app.conftest import start_app
 
@@ -42,6 +43,11 @@ def call(app: TeleopApp, method: str, path: str, body: Any = None,
     data = None if body is None else (body if isinstance(body, bytes)
                                       else json.dumps(body).encode())
     req = urllib.request.Request(url, data=data, method=method)
+    # As the app's own page sends them: JSON bodies from the app's own origin (the server
+    # refuses cross-site and non-JSON actions, teleop_app/server/xr_server.py).
+    req.add_header("Origin", f"http://127.0.0.1:{app.cfg.xr_port}")
+    if data is not None:
+        req.add_header("Content-Type", "application/json")
     if token:
         req.add_header("Authorization", f"Bearer {token}")
     try:
@@ -70,29 +76,32 @@ def train_args(data: Path, *extra: str) -> list[str]:
 
 # --- the command allow-list ---------------------------------------------------------------
 def test_only_allowed_commands_parse(tmp_path: Path, episodes: Path) -> None:
+    roots = DataRoots(tmp_path / "jobs", recordings=tmp_path, extra=(episodes,))
     for bad in (["collect", "--task", "pick_big"], ["detector", "export", "x", "--out", "y"],
                 [], ["dataset", "check", "."]):
         with pytest.raises(CommandNotAllowedError, match="not allowed"):
-            prepare(bad, tmp_path / "job", tmp_path)
+            prepare(bad, tmp_path / "job", tmp_path, roots)
     with pytest.raises(CommandNotAllowedError, match="--data"):
-        prepare(["train", "--policy", "dp"], tmp_path / "job", tmp_path)
+        prepare(["train", "--policy", "dp"], tmp_path / "job", tmp_path, roots)
     with pytest.raises(CommandNotAllowedError, match="list of strings"):
-        prepare("train --policy dp", tmp_path / "job", tmp_path)
+        prepare("train --policy dp", tmp_path / "job", tmp_path, roots)
     with pytest.raises(CommandNotAllowedError, match="help"):
-        prepare(["train", "--help"], tmp_path / "job", tmp_path)
-    cmd = prepare(train_args(episodes, "--preset", "quick"), tmp_path / "job", tmp_path)
+        prepare(["train", "--help"], tmp_path / "job", tmp_path, roots)
+    cmd = prepare(train_args(episodes, "--preset", "quick"), tmp_path / "job", tmp_path,
+                  roots)
     assert cmd.kind == "train" and cmd.argv[-3:] == ("--out", str(tmp_path / "job" / "run"),
                                                      "--json")
     assert cmd.outputs["checkpoint"] == str(tmp_path / "job" / "run" / "checkpoints" / "last.pt")
-    cmd = prepare(["eval", "--checkpoint", "r", "--task", "pick_big"], tmp_path / "j", tmp_path)
+    cmd = prepare(["eval", "--checkpoint", "r", "--task", "pick_big"], tmp_path / "j", tmp_path,
+                  roots)
     assert cmd.kind == "eval" and cmd.outputs["report"] == str(tmp_path / "j" / "eval.json")
-    cmd = prepare(["detector", "train", "--data", "d.yaml"], tmp_path / "j", tmp_path)
+    cmd = prepare(["detector", "train", "--data", "d.yaml"], tmp_path / "j", tmp_path, roots)
     assert cmd.kind == "detector train" and cmd.total == 25
 
 
 # --- the HTTP API with real subprocesses --------------------------------------------------
 def test_quick_training_job_runs_to_done(tmp_path: Path, episodes: Path) -> None:
-    app = start_app(tmp_path)
+    app = start_app(tmp_path, data_roots=(episodes,))  # the episodes live outside rec/
     try:
         status, body = call(app, "POST", "/api/jobs",
                             {"command": train_args(episodes, "--preset", "quick",
@@ -124,7 +133,15 @@ def test_quick_training_job_runs_to_done(tmp_path: Path, episodes: Path) -> None
     assert [j.id for j in again.list()] == [job_id] and again.get(job_id).state == "done"
 
 
-def test_cancel_running_and_queued_jobs(app: TeleopApp, episodes: Path) -> None:
+@pytest.fixture
+def app_with_episodes(tmp_path: Path, episodes: Path) -> Iterator[TeleopApp]:
+    running = start_app(tmp_path, data_roots=(episodes,))
+    yield running
+    running.stop()
+
+
+def test_cancel_running_and_queued_jobs(app_with_episodes: TeleopApp, episodes: Path) -> None:
+    app = app_with_episodes
     long = train_args(episodes, "--preset", "quick", "--steps", "100000")
     status, a = call(app, "POST", "/api/jobs", {"command": long})
     assert status == 201
@@ -148,7 +165,8 @@ def test_cancel_running_and_queued_jobs(app: TeleopApp, episodes: Path) -> None:
 
 def test_failed_job_reports_and_app_stays_up(app: TeleopApp, tmp_path: Path) -> None:
     status, body = call(app, "POST", "/api/jobs",
-                        {"command": train_args(tmp_path / "nothing-here", "--preset", "quick")})
+                        {"command": train_args(app.cfg.out / "nothing-here", "--preset",
+                                               "quick")})
     assert status == 201
     job = wait_job(app, body["id"], lambda j: j["state"] in ("done", "failed"), timeout=120,
                    what="the job to fail")
