@@ -47,8 +47,10 @@ class AppProcess:
 
     def __init__(self, tmp: Path, out: Path, *, token: str | None = None,
                  host: str = "127.0.0.1", fps: float = 20.0, debug_logging: bool = False,
-                 file_size_limit: int | None = None, extra_args: tuple[str, ...] = ()
-                 ) -> None:
+                 file_size_limit: int | None = None, extra_args: tuple[str, ...] = (),
+                 token_via: str = "file") -> None:
+        """token_via: how a given `token` reaches the app, "file" (--token-file) or "env"
+        ($ROBOGRASP_TOKEN)."""
         self.out = out
         self.token = token
         self.port, self.xr_port = free_port(), free_port()
@@ -57,7 +59,10 @@ class AppProcess:
                 "--port", str(self.port), "--xr-port", str(self.xr_port), "--out", str(out),
                 "--cert-dir", str(tmp / "certs"), "--fps", str(fps),
                 "--jobs-dir", str(tmp / "jobs")]
-        if token is not None:  # from a file, as a lab would (--token shows in `ps`)
+        env = _env()
+        if token is not None and token_via == "env":
+            env["ROBOGRASP_TOKEN"] = token
+        elif token is not None:  # from a file, as a lab would (--token shows in `ps`)
             token_file = tmp / f"token-{self.xr_port}"
             token_file.write_text(token + "\n")
             token_file.chmod(0o600)
@@ -72,7 +77,7 @@ class AppProcess:
         # Output through a pipe (copied to the log here): a pipe is not subject to the
         # child's file-size limit, a log file would be.
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, cwd=ROOT, env=_env(),
+                                     stdin=subprocess.DEVNULL, cwd=ROOT, env=env,
                                      preexec_fn=preexec)
         self._copier = threading.Thread(target=self._copy_output, daemon=True)
         self._copier.start()
