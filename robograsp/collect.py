@@ -21,7 +21,8 @@ from robograsp.sim.scene import SceneConfig
 from robograsp.sim.twin import Twin
 from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
 from robograsp.tasks.registry import get_task
-from robograsp.tasks.spec import TaskSpec
+from robograsp.tasks.seeding import placement_rng
+from robograsp.tasks.spec import Placement, TaskSpec
 
 ACTION_LAYOUT = ("x", "y", "z", "gripper")
 
@@ -97,6 +98,15 @@ def episode_schedule(task: TaskSpec, target: str | None, i: int,
     return name, (i // len(names)) % len(task.target(name).layouts)
 
 
+def demo_scene(task: TaskSpec, target: str | None, seed: int, i: int,
+               placement: int | None = None) -> tuple[str, Placement, np.random.Generator]:
+    """Demo i's target, placement and generator (the expert's variation draws on after the
+    placement), from the `demo` stream: never an evaluation scene (tasks/seeding.py)."""
+    name, index = episode_schedule(task, target, i, placement)
+    rng = placement_rng("demo", seed, i)
+    return name, task.placement(name, index, rng), rng
+
+
 def collect(cfg: CollectConfig, progress: bool | None = None) -> CollectResult:
     """Run cfg.episodes expert demonstrations; returns what was saved and how it went."""
     task = get_task(cfg.task)
@@ -108,9 +118,7 @@ def collect(cfg: CollectConfig, progress: bool | None = None) -> CollectResult:
     bar = tqdm(range(cfg.episodes), desc=f"collect {task.name}", unit="ep", disable=not show)
     try:
         for i in bar:
-            target, placement_index = episode_schedule(task, cfg.target, i, cfg.placement)
-            rng = np.random.default_rng([cfg.seed, i])
-            placement = task.placement(target, placement_index, rng)
+            target, placement, rng = demo_scene(task, cfg.target, cfg.seed, i, cfg.placement)
             if target not in twins:
                 twins[target] = Twin(robot, task, target, placement, cfg.scene)
             twin = twins[target]

@@ -18,6 +18,18 @@ from robograsp.detection.offline import load_yolo
 from robograsp.errors import ConfigError
 
 
+def box_classes(prompted: bool, target: str, task_classes: Sequence[str],
+                known: Sequence[str]) -> list[str]:
+    """The one rule for which detector classes may give the grasp box, in labelling,
+    evaluation and live policy runs alike: for a prompted task the prompt's (the target's)
+    class; otherwise the most confident box of any class of the task the detector knows.
+    Unprompted, the target's identity is not used: a policy evaluated with boxes filtered to
+    it would meet better boxes than the ones it was trained on."""
+    if prompted:
+        return [target]
+    return [c for c in task_classes if c in known]
+
+
 class GraspDetector:
     """A trained YOLO11 grasp-box detector.
 

@@ -20,7 +20,7 @@ from tqdm import tqdm
 from robograsp.data import schema
 from robograsp.data.check import check_dataset
 from robograsp.data.reader import EpisodeReader
-from robograsp.detection.detector import GraspDetector
+from robograsp.detection.detector import GraspDetector, box_classes
 from robograsp.errors import ConfigError, EpisodeError
 from robograsp.tasks.registry import get_task
 
@@ -52,7 +52,7 @@ def predict_episode(detector: GraspDetector, path: Path, camera: str, batch: int
         if not known:
             raise ConfigError(f"{path}: none of its classes ({', '.join(names)}) is known to "
                               f"the detector ({', '.join(detector.names)})")
-        classes = [r.meta.target] if task.prompted else known
+        classes = box_classes(task.prompted, r.meta.target, names, detector.names)
         out = np.tile(np.asarray(schema.NO_BOX), (len(r), 1))
         for start in range(0, len(r), batch):
             frames = [r.image(camera, t) for t in range(start, min(len(r), start + batch))]

@@ -1,9 +1,11 @@
 """`robograsp eval`: N seeded closed-loop rollouts of a checkpoint in the twin.
 
-Placements are a function of (seed, rollout index) only, as `collect` draws them, so every
-model evaluated with the same --seed meets the same object positions (the paper's testing
-standardisation). Each rollout gets a fresh twin; a rollout that raises is reported with
-its error and counted as a failure, and the run goes on.
+Placements are a function of (seed, rollout index) only, drawn from the `eval` placement
+stream that no demonstration source uses (robograsp/tasks/seeding.py): every model
+evaluated with the same --seed meets the same object positions (the paper's testing
+standardisation), and none of them is a demonstration's. Each rollout gets a fresh twin;
+a rollout that raises is reported with its error and counted as a failure, and the run
+goes on. Every rate carries its Wilson 95 % interval (evaluation/stats.py).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -23,14 +26,17 @@ from robograsp.control.ik import IKController
 from robograsp.detection.detector import GraspDetector
 from robograsp.errors import ConfigError
 from robograsp.evaluation.rollout import RolloutResult, run_rollout
+from robograsp.evaluation.stats import wilson
 from robograsp.evaluation.video import annotate, write_video
 from robograsp.policies.policy import Policy
 from robograsp.sim.robot_spec import load_robot_spec
 from robograsp.sim.scene import SceneConfig
 from robograsp.sim.twin import Twin
 from robograsp.tasks.registry import get_task
+from robograsp.tasks.seeding import placement_rng
 
-# Evaluation placements are drawn from a seed range the collectors do not use by default.
+# Evaluation scenes come from the `eval` placement stream, which no demonstration source
+# draws from (robograsp/tasks/seeding.py), whatever seed either side is given.
 DEFAULT_SEED = 1000
 
 
@@ -66,6 +72,9 @@ class TargetReport:
     grasp_successes: int = 0
     errors: int = 0
     durations: list[float] = field(default_factory=list)
+    detections: int = 0  # control steps where the detector gave a box (detector source)
+    steps: int = 0
+    wrong_object: int = 0  # rollouts that lifted an object other than the target
 
     @property
     def tsr(self) -> float:
@@ -77,10 +86,19 @@ class TargetReport:
         return 100.0 * self.grasp_successes / self.grasp_attempts if self.grasp_attempts \
             else 0.0
 
-    def to_json(self) -> dict[str, float | int]:
-        return {"tsr": self.tsr, "gsr": self.gsr, "episodes": self.episodes,
-                "successes": self.successes, "attempts": self.grasp_attempts,
-                "grasp_successes": self.grasp_successes, "errors": self.errors,
+    @property
+    def tsr_ci95(self) -> tuple[float, float]:
+        """Wilson 95 % interval of the TSR, in percent."""
+        low, high = wilson(self.successes, self.episodes)
+        return 100.0 * low, 100.0 * high
+
+    def to_json(self) -> dict[str, Any]:
+        return {"tsr": self.tsr, "tsr_ci95": list(self.tsr_ci95), "gsr": self.gsr,
+                "episodes": self.episodes, "successes": self.successes,
+                "attempts": self.grasp_attempts, "grasp_successes": self.grasp_successes,
+                "errors": self.errors, "detection_rate":
+                    self.detections / self.steps if self.steps else None,
+                "wrong_object_lifts": self.wrong_object,
                 "mean_time_s": float(np.mean(self.durations)) if self.durations else 0.0}
 
 
@@ -104,6 +122,9 @@ class EvalResult:
             t.grasp_successes += r.grasp_successes
             t.errors += r.errors
             t.durations += r.durations
+            t.detections += r.detections
+            t.steps += r.steps
+            t.wrong_object += r.wrong_object
         return t
 
     def to_json(self) -> dict:
@@ -119,7 +140,7 @@ def schedule(task_name: str, target: str | None, seed: int, i: int):
     """Rollout i's target and placement (targets round-robin, then layouts in turn)."""
     task = get_task(task_name)
     name, index = episode_schedule(task, target, i)
-    return name, task.placement(name, index, np.random.default_rng([seed, i]))
+    return name, task.placement(name, index, placement_rng("eval", seed, i))
 
 
 def evaluate(cfg: EvalConfig, progress: bool | None = None,
@@ -166,9 +187,14 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
             report.grasp_attempts += out.grasp_attempts
             report.grasp_successes += out.grasp_successes
             report.durations.append(out.duration_s)
+            if out.box_source == "detector":
+                report.detections += out.detections
+                report.steps += out.steps
+            report.wrong_object += int(out.wrong_object is not None)
             record.update(success=out.success, attempts=out.grasp_attempts,
                           grasp_successes=out.grasp_successes, time_s=out.duration_s,
-                          detections=out.detections, steps=out.steps)
+                          detections=out.detections, steps=out.steps,
+                          wrong_object=out.wrong_object)
             if cfg.video_dir is not None and out.frames:
                 ok = "ok" if out.success else "fail"
                 record["video"] = str(write_video(
@@ -189,12 +215,16 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
 def print_report(result: EvalResult) -> None:
     print(f"{result.policy} on {result.task} (box: {result.box_source or 'n/a'}, "
           f"seed {result.seed})")
-    print(f"{'target':<22}{'TSR %':>7}{'GSR %':>7}{'eps':>5}{'attempts':>9}{'time s':>8}")
+    print(f"{'target':<22}{'TSR %':>7}{'95% CI':>13}{'GSR %':>7}{'eps':>5}{'attempts':>9}"
+          f"{'wrong obj':>10}{'boxes %':>8}{'time s':>8}")
     rows = list(result.per_target.items()) + [("all", result.total())]
     for name, r in rows:
         j = r.to_json()
-        print(f"{name:<22}{j['tsr']:>7.1f}{j['gsr']:>7.1f}{j['episodes']:>5}"
-              f"{j['attempts']:>9}{j['mean_time_s']:>8.1f}")
+        low, high = j["tsr_ci95"]
+        boxes = f"{100 * j['detection_rate']:.0f}" if j["detection_rate"] is not None else "-"
+        print(f"{name:<22}{j['tsr']:>7.1f}{f'{low:.0f}-{high:.0f}':>13}{j['gsr']:>7.1f}"
+              f"{j['episodes']:>5}{j['attempts']:>9}{j['wrong_object_lifts']:>10}"
+              f"{boxes:>8}{j['mean_time_s']:>8.1f}")
 
 
 def dump_json(result: EvalResult, path: Path) -> None:

@@ -4,9 +4,10 @@ Every control step (the policy's training rate, e.g. 10 Hz) the cameras are rend
 the observation is pushed into the policy's history; whenever the queue of planned actions
 is empty the policy is asked for a new chunk and its first `n_action_steps` are executed,
 each held for one control period through the same EE controller the expert used. The
-grasp box a RoboGrasp policy sees comes from the live detector on the front camera, or,
-for prompted tasks, from the prompt given at the start (the target's box as the operator
-would draw it).
+grasp box a RoboGrasp policy sees comes from the live detector on the front camera, under
+the same class rule as labelling (`box_classes`: any class of the task, never filtered to
+the true target), or, for prompted tasks, from the prompt given at the start (the target's
+box as the operator would draw it).
 """
 
 from __future__ import annotations
@@ -20,11 +21,12 @@ import numpy as np
 from robograsp.control.ee_controller import EEController
 from robograsp.control.ik import IKController
 from robograsp.data.schema import NO_BOX
-from robograsp.detection.detector import GraspDetector
+from robograsp.detection.detector import GraspDetector, box_classes
 from robograsp.policies.policy import Policy, PolicyObservation
 from robograsp.sim.scene import FRONT_CAMERA
 from robograsp.sim.twin import Twin
 from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
+from robograsp.tasks.spec import LIFT_HEIGHT
 
 BOX_SOURCES = ("detector", "prompt", "gt", "none")
 
@@ -38,6 +40,7 @@ class RolloutResult:
     steps: int
     box_source: str
     detections: int = 0  # steps where the detector returned a box
+    wrong_object: str | None = None  # a non-target object lifted >= LIFT_HEIGHT, if any
     error: str | None = None
     frames: list[np.ndarray] = field(default_factory=list, repr=False)
 
@@ -68,7 +71,11 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
     class_names = twin.task.class_names
     prompt = np.asarray(twin.grasp_box(twin.target), dtype=np.float64) \
         if source == "prompt" else None
-    target_class = [twin.target]
+    allowed = (box_classes(twin.task.prompted, twin.target, class_names, detector.names)
+               if detector is not None else [])
+    # A lifted object that is not the target: the box (or its absence) misled the policy.
+    others = [o for o in twin.task.target(twin.target).present if o != twin.target]
+    others_z0 = {o: float(twin.object_pose(o).pos[2]) for o in others}
 
     def on_tick(gripper: float) -> None:
         grasp.update(gripper)
@@ -81,7 +88,7 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
         images = {c: twin.render(c) for c in policy.config.cameras}
         if source == "detector":
             assert detector is not None
-            box = detector.detect([images[FRONT_CAMERA]], target_class)[0]
+            box = detector.detect([images[FRONT_CAMERA]], allowed)[0]
             box_names: tuple[str, ...] = detector.names
             result.detections += int(box[5] > 0)
         elif source == "prompt":
@@ -107,6 +114,8 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
         if done_at is not None and twin.time - done_at >= settle_seconds:
             break
     grasp.close()
+    result.wrong_object = next((o for o in others if float(twin.object_pose(o).pos[2])
+                                - others_z0[o] >= LIFT_HEIGHT), None)
     result.success = success.success
     result.grasp_attempts, result.grasp_successes = grasp.attempts, grasp.successes
     result.duration_s = float(twin.time)

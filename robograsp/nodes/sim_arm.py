@@ -11,7 +11,6 @@ import threading
 import time
 from dataclasses import dataclass
 
-import numpy as np
 import zenoh
 
 from robograsp.bus.protocol import Keys, SimWorld
@@ -21,6 +20,7 @@ from robograsp.sim.robot_spec import RobotSpec
 from robograsp.sim.scene import SceneConfig
 from robograsp.sim.twin import Twin
 from robograsp.tasks.registry import get_task
+from robograsp.tasks.seeding import placement_rng
 
 PHYSICS_CHUNK = 0.002  # [s] of simulation per lock hold
 MAX_LAG = 0.25  # [s]: never try to catch up more than this after a stall
@@ -38,7 +38,7 @@ def build_twin(spec: RobotSpec, cfg: SimArmConfig, scene: SceneConfig | None = N
     """The seeded scene of (task, target, seed): the arm node and the sim camera node build
     the same model from the same arguments."""
     task = get_task(cfg.task)
-    rng = np.random.default_rng([cfg.seed, 0])
+    rng = placement_rng("demo", cfg.seed, 0)
     return Twin(spec, task, cfg.target, task.placement(cfg.target, None, rng), scene)
 
 

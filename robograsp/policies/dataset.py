@@ -54,6 +54,7 @@ class EpisodeArrays:
     low_dim: np.ndarray  # (T, 4)
     boxes: np.ndarray  # (T, box_feature_dim)
     actions: np.ndarray  # (T, A)
+    prompted: bool = False  # the box is the operator's prompt: it says which object
 
     def __len__(self) -> int:
         return int(self.actions.shape[0])
@@ -147,7 +148,8 @@ class PolicyDataset:
         return EpisodeArrays(
             path=reader.path, images=images,
             low_dim=low_dim(reader.array(schema.EE_POSE), reader.array(schema.GRIPPER)),
-            boxes=_episode_box(reader, self.cfg.box_source), actions=actions)
+            boxes=_episode_box(reader, self.cfg.box_source), actions=actions,
+            prompted=reader.meta.prompt_box is not None)
 
     def __len__(self) -> int:
         return int(self._index.shape[0])
@@ -167,7 +169,8 @@ class PolicyDataset:
               train: bool = True) -> dict[str, torch.Tensor | dict[str, torch.Tensor]]:
         """Samples `indices` (into 0..len-1) as model inputs: images {camera: (B, To, 3,
         h, w) float [0, 1], randomly cropped}, low_dim (B, To, 4) and action (B, H, A)
-        normalised to [-1, 1], box (B, To, box_dim) with box dropout applied."""
+        normalised to [-1, 1], box (B, To, box_dim) with box dropout applied (never to a
+        prompted episode's prompt box)."""
         cfg = self.cfg
         to, horizon = cfg.n_obs_steps, cfg.horizon
         images: dict[str, list[np.ndarray]] = {c: [] for c in cfg.cameras}
@@ -185,7 +188,11 @@ class PolicyDataset:
             actions.append(ep.actions[act_t])
         box = torch.from_numpy(np.stack(boxes))
         if train and cfg.box_dropout > 0:
+            # Dropout teaches "no detection"; a prompt is never missing (the operator gave
+            # it), and without it a prompted task has no way to tell which item to pick.
             drop = torch.rand(box.shape[0], generator=generator) < cfg.box_dropout
+            drop &= torch.tensor([not self.episodes[self._index[i][0]].prompted
+                                  for i in indices])
             box[drop] = 0.0
         out_images = {}
         for c in cfg.cameras:

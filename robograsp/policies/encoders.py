@@ -162,8 +162,12 @@ class ObservationEncoder(nn.Module):
                                      nn.Linear(cfg.n_emb, cfg.n_emb))
         self.box_encoder: nn.Module | None = None
         if cfg.use_grasp_box:
-            self.box_encoder = nn.Sequential(nn.Linear(box_dim, cfg.box_emb), nn.GELU(),
-                                             nn.Linear(cfg.box_emb, cfg.n_emb))
+            # Drawn from a fork of the RNG, so every module built after this one starts
+            # from the same weights as DP's under the same seed: the ablation then differs
+            # by the box alone, not by where the random stream happened to be.
+            with torch.random.fork_rng(devices=[]):
+                self.box_encoder = nn.Sequential(nn.Linear(box_dim, cfg.box_emb), nn.GELU(),
+                                                 nn.Linear(cfg.box_emb, cfg.n_emb))
 
     def forward(self, images: dict[str, torch.Tensor], low_dim: torch.Tensor,
                 box: torch.Tensor | None) -> torch.Tensor:

@@ -322,7 +322,10 @@ class PolicyRunner:
         source = self.box_source
         box: np.ndarray | None
         if source == "detector" and detector is not None:
-            box = detector.detect([snapshot.images[FRONT_CAMERA]], [twin.target])[0]
+            from robograsp.detection.detector import box_classes  # as labelling does
+
+            classes = box_classes(twin.task.prompted, twin.target, names, detector.names)
+            box = detector.detect([snapshot.images[FRONT_CAMERA]], classes)[0]
             names = detector.names
         elif source == "detector" and self.app.live is not None:
             box = self.app.live.best_box()

@@ -21,6 +21,7 @@ from robograsp.sim.robot_spec import RobotSpec
 from robograsp.sim.scene import SceneConfig
 from robograsp.sim.twin import Twin
 from robograsp.tasks.registry import get_task
+from robograsp.tasks.seeding import placement_rng
 from teleop_app.robots.base import Robot, RobotState, requires_connection
 
 PHYSICS_CHUNK = 0.004  # [s] of simulation per lock hold
@@ -48,7 +49,7 @@ class SimRobot(Robot):
 
     def _build(self, task_name: str, target: str | None) -> Twin:
         task = get_task(task_name)
-        rng = np.random.default_rng([self._seed, self._episode])
+        rng = placement_rng("demo", self._seed, self._episode)
         placement = task.placement(target, None, rng)
         return Twin(self.spec, task, target, placement, self.scene_config)
 
@@ -62,7 +63,7 @@ class SimRobot(Robot):
             if task != self.twin.task.name or target != self.twin.target:
                 self.twin = self._build(task, target)  # the camera rig closes the old one
             else:
-                rng = np.random.default_rng([self._seed, self._episode])
+                rng = placement_rng("demo", self._seed, self._episode)
                 self.twin.reset(self.twin.task.placement(target, None, rng))
             self._pending = None  # an old target must not pull the arm off home
 

@@ -53,8 +53,14 @@ def test_quick_reproduction_end_to_end_and_resume(tmp_path: Path) -> None:
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0]) == ["Task", "Target", "Demos", "Positions", "Grasp strategy",
-                             "Model", "TSR", "GSR", "Paper TSR", "Paper GSR", "Rollouts",
-                             "Attempts"]
+                             "Model", "Placements", "Rollouts", "TSR", "TSR CI95 low",
+                             "TSR CI95 high", "p vs DP", "GSR", "Attempts", "Train seeds",
+                             "Paper TSR", "Paper GSR"]
+    # Every rate with its interval; a p-value on RoboGrasp rows only, in [0, 1].
+    for r in rows:
+        assert float(r["TSR CI95 low"]) <= float(r["TSR"]) <= float(r["TSR CI95 high"])
+        assert (r["p vs DP"] == "") == (r["Model"] == "DP")
+        assert r["Model"] == "DP" or 0.0 <= float(r["p vs DP"]) <= 1.0
     # PickBig's one target + PickGoods' four, each for DP and RoboGrasp.
     assert len(rows) == 10
     assert {r["Model"] for r in rows} == {"DP", "RoboGrasp"}
@@ -65,6 +71,7 @@ def test_quick_reproduction_end_to_end_and_resume(tmp_path: Path) -> None:
         assert (out / chart).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (out / "results.md").read_text()
     assert "| PickBig | big_block |" in md and "Wall-clock" in md
+    assert "## Pooled over targets" in md and "n=" in md
     # The detector ran and labelled PickBig's frames; PickGoods uses the prompt box.
     assert (out / "stages" / "detector__pick_big.json").exists()
     assert not (out / "stages" / "detector__pick_goods.json").exists()

@@ -117,3 +117,12 @@ def test_config_rejects_bad_values_by_name() -> None:
         PolicyConfig(horizon=8, n_action_steps=9)
     with pytest.raises(ConfigError, match="preset"):
         preset("huge", "dp")
+
+
+def test_dp_and_robograsp_start_from_the_same_weights_but_the_box_projection() -> None:
+    """Under one seed every shared parameter is equal at initialisation, so the ablation
+    differs by the box alone (the box projection draws from a fork of the RNG)."""
+    dp = dict(_model("dp").named_parameters())
+    rg = dict(_model("robograsp").named_parameters())
+    for name, value in dp.items():
+        assert torch.equal(value, rg[name]), f"{name} differs at initialisation"
