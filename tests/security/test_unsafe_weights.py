@@ -67,6 +67,10 @@ def craft(kind: str, path: Path, marker: Path, genuine: Path) -> Path:
 
 
 KINDS = ("torch.save", "pickle", "inside a real checkpoint")
+# The CLIs reach the same loader as GraspDetector, which meets all three kinds above; each
+# CLI run costs a process start with torch and Ultralytics, so they meet two.
+CLI_KINDS = pytest.mark.parametrize("evil", ("torch.save", "inside a real checkpoint"),
+                                    indirect=True)
 
 
 @pytest.fixture(params=KINDS)
@@ -130,6 +134,7 @@ def test_safe_loading_holds_whatever_the_environment_and_import_order(
 
 
 # --- the command lines (what a job runs) ----------------------------------------------------
+@CLI_KINDS
 def test_detector_label_refuses_code(evil: tuple[Path, Path], tiny_detector: Path) -> None:
     path, marker = evil
     episodes = tiny_detector.parents[2] / "episodes"
@@ -139,6 +144,7 @@ def test_detector_label_refuses_code(evil: tuple[Path, Path], tiny_detector: Pat
     assert {p: p.read_bytes() for p in episodes.glob("*.hdf5")} == before
 
 
+@CLI_KINDS
 def test_detector_train_weights_refuses_code(evil: tuple[Path, Path], tiny_detector: Path,
                                              tmp_path: Path) -> None:
     path, marker = evil
@@ -150,6 +156,7 @@ def test_detector_train_weights_refuses_code(evil: tuple[Path, Path], tiny_detec
     assert not (out / "weights").exists()
 
 
+@CLI_KINDS
 def test_teleop_app_detector_refuses_code(evil: tuple[Path, Path], tmp_path: Path) -> None:
     """The live overlay: `teleop-app --detector F` stops at start-up with one line."""
     path, marker = evil
