@@ -345,6 +345,13 @@ class TeleopApp:
             self.toggle_recording()
         elif name == "b":
             self.discard()
+        elif name == "thumbstick":  # the operator faces the robot's +x and clicks
+            try:
+                done = self.loop.calibrate_from_head()
+            except RoboGraspError as exc:  # e.g. the loop process is gone
+                self.message = f"error: headset not calibrated: {exc}"
+                return
+            self.message = "headset calibrated" if done else "no headset pose yet"
 
     def _on_key(self, press: KeyPress) -> None:
         action, arg = KEYMAP[press.key]

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from teleop_app.timing import RateMeter
 
-from teleop_app.teleop.xr_messages import BUTTON_A, BUTTON_B, XRFrame
+from teleop_app.teleop.xr_messages import BUTTON_A, BUTTON_B, THUMBSTICK, XRFrame
 
 PRESS = 0.5
 
@@ -30,7 +30,8 @@ class XRInput:
     """Holds the newest frame of the controlling hand and dispatches button events.
 
     hand: which controller drives the arm ("right" by default).
-    on_button: called with "a" or "b" on a press (rising edge), on the server thread.
+    on_button: called with "a", "b" or "thumbstick" (a click) on a press (rising edge), on
+    the server thread.
     """
 
     def __init__(self, hand: str = "right",
@@ -39,7 +40,7 @@ class XRInput:
         self.on_button = on_button
         self._lock = threading.Lock()
         self._latest: ReceivedFrame | None = None
-        self._pressed = {BUTTON_A: False, BUTTON_B: False}
+        self._pressed = {BUTTON_A: False, BUTTON_B: False, THUMBSTICK: False}
         self.rate = RateMeter()
         self.frames = 0
         # Also handed every frame as it arrives (the control-loop process's slot writer).
@@ -61,7 +62,7 @@ class XRInput:
         controller = frame.controllers.get(self.hand)
         if controller is None:
             return
-        for index, name in ((BUTTON_A, "a"), (BUTTON_B, "b")):
+        for index, name in ((BUTTON_A, "a"), (BUTTON_B, "b"), (THUMBSTICK, "thumbstick")):
             pressed = controller.button(index) > PRESS
             if (pressed and not self._pressed[index] and not new_source
                     and self.on_button is not None):

@@ -93,7 +93,8 @@ def _settle(app: Any, timeout: float = 5.0, still: float = 5e-4, span: float = 0
             if float(np.ptp(pts, axis=0).max()) < still:
                 return s
         if now > deadline:
-            return s
+            pytest.fail(f"the end effector did not settle within {timeout} s "
+                        f"(moved more than {still * 1e3:.1f} mm per {span} s); last: {s}")
         time.sleep(0.03)
 
 

@@ -77,8 +77,7 @@ def test_reaches_random_workspace_targets(spec: RobotSpec) -> None:
     ik = IKController(spec)
     rng = np.random.default_rng(20240611)
     targets = rng.uniform(WORKSPACE_LO, WORKSPACE_HI, size=(N_TARGETS, 3))
-    reached = 0
-    for pos_target in targets:
+    for pos_target in targets:  # every one must be reached: each miss fails here
         target = Pose.make(pos_target, TOP_DOWN)
         ik.reset(np.asarray(spec.home_qpos))
         q = ik.solve(target)
@@ -88,8 +87,6 @@ def test_reaches_random_workspace_targets(spec: RobotSpec) -> None:
         assert pos_err < 2e-3, f"{spec.name}: target {pos_target} missed by {pos_err * 1e3:.2f} mm"
         assert rot_err < 1.0, f"{spec.name}: target {pos_target} tilted {rot_err:.2f} deg"
         assert_within_limits(q, fk)
-        reached += 1
-    assert reached >= 8
 
 
 def test_velocity_limits_per_step(spec: RobotSpec) -> None:

@@ -218,3 +218,44 @@ def test_releasing_the_clutch_keeps_the_gripper_closed(app: TeleopApp) -> None:
                 s = await _status(session, _base(app))
                 assert not s["engaged"] and s["gripper_command"] == 1.0
     run_async(scenario())
+
+
+def test_thumbstick_click_calibrates_the_heading(app: TeleopApp) -> None:
+    """docs/teleop.md: face the robot's +x and click the thumbstick. An operator turned
+    90° left (facing WebXR -x) clicks it; a hand push straight ahead then moves the arm
+    along +x (uncalibrated, the same push would move it along +y)."""
+    yaw = [0.0, float(np.sin(np.pi / 4)), 0.0, float(np.cos(np.pi / 4))]  # +90° about y
+
+    def frame(seq: int, pos: list[float], squeeze: float = 0.0, stick: float = 0.0) -> str:
+        return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": seq / RATE,
+                           "head": {"p": [0.0, 1.6, 0.0], "q": yaw},
+                           "controllers": {"right": {"p": pos, "q": [0, 0, 0, 1],
+                                                     "buttons": [0, squeeze, 0, stick, 0, 0],
+                                                     "axes": [0, 0, 0, 0]}}})
+
+    async def scenario() -> None:
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(f"{_base(app)}/ws") as ws:
+                seq = 0
+
+                async def send(n: int, pos: list[float], **kw: float) -> None:
+                    nonlocal seq
+                    for _ in range(n):
+                        await ws.send_str(frame(seq, pos, **kw))
+                        seq += 1
+                        await asyncio.sleep(1.0 / RATE)
+                p0 = [0.0, 1.2, -0.3]
+                await send(20, p0)
+                await send(5, p0, stick=1.0)  # the click (rising edge once)
+                await send(10, p0)
+                assert (await _status(session, _base(app)))["message"] == \
+                    "headset calibrated"
+                s0 = await _status(session, _base(app))
+                await send(20, p0, squeeze=1.0)
+                for k in range(1, 91):  # 10 cm "ahead" of the turned operator: XR -x
+                    await send(1, [p0[0] - 0.10 * k / 90, p0[1], p0[2]], squeeze=1.0)
+                await send(90, [p0[0] - 0.10, p0[1], p0[2]], squeeze=1.0)
+                s1 = await _status(session, _base(app))
+                moved = np.subtract(s1["ee_pos"], s0["ee_pos"])
+                np.testing.assert_allclose(moved, [0.10, 0.0, 0.0], atol=0.012)
+    run_async(scenario())
