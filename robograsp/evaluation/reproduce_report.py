@@ -126,7 +126,7 @@ def _chart(rows: list[dict], metric: str, path: Path) -> None:
         ax.bar_label(bars, fmt="%.0f", fontsize=7)
         ref = [paper.get(t, {}).get(model, np.nan) for t in tasks]
         ax.bar(x + (i + 0.5) * width, ref, width, color="white", edgecolor=colours[model],
-               hatch="//", label=f"{model} (paper, real robot)")
+               hatch="//", label=f"{model} (paper, real robot, mean over targets)")
     ax.set_xticks(x, tasks)
     ax.set_ylim(0, 135)
     ax.set_yticks(range(0, 101, 20))
