@@ -146,7 +146,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = ", ".join([*(f"listen {e}" for e in bus.listen),
                            *(f"connect {e}" for e in bus.connect)]) or str(bus.config_file)
         print(f"  zenoh bus: prefix {bus.prefix}, {where}")
-    print(f"  dashboard: {urls['dashboard']}")
+    print(f"  dashboard: {urls['dashboard']}   (viser's own box above names its internal "
+          "port, which answers this dashboard's proxy only)")
     print(f"  headset:   {urls['headset']}")
     print(f"  keyboard:  {urls['keyboard']}")
     print(f"  recording to {args.out.resolve()}   (Ctrl-C to quit)", flush=True)
