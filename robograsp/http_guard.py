@@ -33,7 +33,6 @@ from urllib.parse import urlsplit
 from aiohttp import web
 
 LOOPBACK_NAMES = frozenset({"localhost", "localhost.", "127.0.0.1", "::1"})
-SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 BODY_METHODS = frozenset({"POST", "PUT", "PATCH"})
 DEFAULT_PORTS = {"http": 80, "https": 443, "ws": 80, "wss": 443}
 # Sent on every answer: no framing (a foreign page cannot overlay the dashboard's buttons

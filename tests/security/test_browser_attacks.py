@@ -18,8 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from tests.security.test_web_boundary import _start
-from tests.teleop_app.conftest import free_port
+from tests.teleop_app.conftest import free_port, start_app
 
 pytestmark = pytest.mark.slow
 
@@ -92,7 +91,7 @@ def test_a_foreign_page_in_the_operators_browser_cannot_move_or_run_anything(
         browser: Any, evil: _EvilSite, tmp_path: Path) -> None:
     import viser
 
-    app = _start(tmp_path)
+    app = start_app(tmp_path, dashboard=True)
     context = browser.new_context()
     try:
         before = np.array(app.status()["ee_pos"])
@@ -121,7 +120,7 @@ def test_a_dns_rebinding_page_reads_nothing(browser: Any, tmp_path: Path) -> Non
     is then same-origin with itself only, and every request carries its Host."""
     from tests.chromium import CHROMIUM, CHROMIUM_ARGS
 
-    app = _start(tmp_path)
+    app = start_app(tmp_path, dashboard=True)
     try:
         # A second Chromium, whose resolver the "attacker" controls.
         b = browser.browser_type.launch(executable_path=str(CHROMIUM), headless=True, args=[
@@ -151,7 +150,7 @@ def test_a_dns_rebinding_page_reads_nothing(browser: Any, tmp_path: Path) -> Non
 
 def test_the_keyboard_page_still_jogs_with_the_app_s_own_origin(browser: Any,
                                                                tmp_path: Path) -> None:
-    app = _start(tmp_path)
+    app = start_app(tmp_path, dashboard=True)
     context = browser.new_context()
     try:
         page = context.new_page()

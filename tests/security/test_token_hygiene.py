@@ -13,8 +13,7 @@ import aiohttp
 import pytest
 
 from tests.reliability.apps import ROOT, AppProcess
-from tests.security.test_web_boundary import _start
-from tests.teleop_app.conftest import run_async
+from tests.teleop_app.conftest import run_async, start_app
 
 TOKEN = "hygiene-token-0123456789abcdef"
 
@@ -62,7 +61,7 @@ def test_bad_token_options_are_refused_with_the_reason(tmp_path: Path) -> None:
 
 
 def test_over_https_the_cookie_is_secure_and_the_url_loses_its_token(tmp_path: Path) -> None:
-    app = _start(tmp_path, xr_http=False, token=TOKEN)
+    app = start_app(tmp_path, dashboard=True, xr_http=False, token=TOKEN)
     try:
         url = f"https://127.0.0.1:{app.cfg.xr_port}/?token={TOKEN}&client=headset"
 

@@ -13,36 +13,21 @@ import json
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import aiohttp
 import numpy as np
 import pytest
 
 from teleop_app.app import TeleopApp
-from teleop_app.config import AppConfig
-from tests.teleop_app.conftest import free_port, run_async
+from tests.teleop_app.conftest import free_port, run_async, start_app
 
 EVIL = "http://evil.example"
 TOKEN = "security-test-token-0123456789"
 
 
-def _start(tmp_path: Path, **overrides: Any) -> TeleopApp:
-    cfg = AppConfig(**{"sim": True, "task": "pick_big", "xr_http": True,
-                       "port": free_port(), "xr_port": free_port(), "out": tmp_path / "rec",
-                       "cert_dir": tmp_path / "certs", **overrides})
-    app = TeleopApp(cfg)
-    try:
-        app.start()
-    except BaseException:
-        app.stop()
-        raise
-    return app
-
-
 @pytest.fixture
 def app(tmp_path: Path) -> Iterator[TeleopApp]:
-    running = _start(tmp_path)
+    running = start_app(tmp_path, dashboard=True)
     yield running
     running.stop()
 
@@ -176,7 +161,7 @@ def test_cross_site_loads_are_refused_but_a_followed_link_opens_the_page(
 @pytest.mark.parametrize("token", [None, TOKEN])
 def test_viser_internal_port_answers_the_proxy_only(tmp_path: Path, token: str | None
                                                     ) -> None:
-    app = _start(tmp_path, token=token)
+    app = start_app(tmp_path, dashboard=True, token=token)
     try:
         internal = app.dashboard.port
         assert internal != app.cfg.port

@@ -23,12 +23,17 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def start_app(tmp_path: Path, **overrides: object) -> TeleopApp:
+def start_app(tmp_path: Path, dashboard: bool = False, **overrides: object) -> TeleopApp:
+    """dashboard: also start viser behind its proxy (what a browser reaches on `port`)."""
     cfg = AppConfig(**{"sim": True, "task": "pick_big", "xr_http": True, "port": free_port(),
                        "xr_port": free_port(), "out": tmp_path / "rec",
                        "cert_dir": tmp_path / "certs", **overrides})
     app = TeleopApp(cfg)
-    app.start(dashboard=False)
+    try:
+        app.start(dashboard=dashboard)
+    except BaseException:
+        app.stop()
+        raise
     return app
 
 
