@@ -41,15 +41,25 @@ def test_no_evaluation_placement_is_a_demo_placement(task_name: str) -> None:
 
 
 def test_collected_episodes_start_where_the_demo_stream_says(tmp_path: Path) -> None:
-    """The check above is about the code path `collect` really takes."""
+    """The check above is about the code path `collect` really takes: each episode starts
+    on its own demo-stream draw, and nearer to it than to any other scene it could have
+    come from. (Episodes are taken in collection order: file names sort by the second
+    and a random suffix, so `sorted` mixes up two episodes saved in one second.)"""
     task = get_task("pick_goods")
     result = collect(CollectConfig(task="pick_goods", episodes=2, out=tmp_path, seed=7),
                      progress=False)
-    for i, path in enumerate(sorted(result.paths)):
-        name, placement, _ = demo_scene(task, None, 7, i)
+    for i, path in enumerate(result.paths):
         with EpisodeReader(path) as r:
             names = list(r.meta.object_names)
             start = r.array("observations/object_poses")[0]
-        for obj, (x, y) in placement.positions.items():
-            got = start[names.index(obj)][:2]
-            assert np.allclose(got, (x, y), atol=3e-3), (obj, got, (x, y))
+
+        def off(placement) -> float:  # type: ignore[no-untyped-def]
+            return max(float(np.abs(start[names.index(obj)][:2] - np.asarray(xy)).max())
+                       for obj, xy in placement.positions.items())
+
+        own = off(demo_scene(task, None, 7, i)[1])
+        others = [off(demo_scene(task, None, 7, j)[1]) for j in range(8) if j != i]
+        others += [off(schedule("pick_goods", None, s, j)[1])
+                   for s in (7, DEFAULT_SEED) for j in range(8)]
+        assert own < 1e-3, f"episode {i} starts {own * 1000:.1f} mm from its demo placement"
+        assert own < min(others), f"episode {i} is nearer another scene than its own"
