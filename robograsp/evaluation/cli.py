@@ -16,7 +16,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     cfg = EvalConfig(checkpoint=args.checkpoint, task=args.task, episodes=args.episodes,
                      target=args.target, detector=args.detector, seed=args.seed,
                      video_dir=args.video, max_seconds=args.max_seconds, device=args.device,
-                     inference_steps=args.inference_steps, action_steps=args.action_steps)
+                     inference_steps=args.inference_steps, action_steps=args.action_steps,
+                     placements=args.placements)
     result = evaluate(cfg, progress=None if not args.json else False)
     if args.out is not None:
         dump_json(result, args.out)
@@ -52,6 +53,9 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
                    help="YOLO weights for RoboGrasp's live grasp box (default: the "
                    "simulator's ground-truth box; PickGoods uses the prompt box)")
     e.add_argument("--seed", type=int, default=DEFAULT_SEED)
+    e.add_argument("--placements", default="seen", choices=["seen", "held-out"],
+                   help="seen: the paper's layouts with fresh jitter; held-out: layouts "
+                   "shifted into regions no demo used (default: seen)")
     e.add_argument("--video", type=Path, default=None, help="folder for one MP4 per rollout")
     e.add_argument("--max-seconds", type=float, default=15.0, help="time limit per rollout")
     e.add_argument("--device", default="cpu")

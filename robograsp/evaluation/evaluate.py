@@ -1,9 +1,11 @@
 """`robograsp eval`: N seeded closed-loop rollouts of a checkpoint in the twin.
 
-Placements are a function of (seed, rollout index) only, drawn from the `eval` placement
-stream that no demonstration source uses (robograsp/tasks/seeding.py): every model
+Placements are a function of (split, seed, rollout index) only, drawn from placement
+streams that no demonstration source uses (robograsp/tasks/seeding.py): every model
 evaluated with the same --seed meets the same object positions (the paper's testing
-standardisation), and none of them is a demonstration's. Each rollout gets a fresh twin;
+standardisation), and none of them is a demonstration's. `--placements seen` (the default)
+puts the paper's layouts down with fresh jitter; `--placements held-out` shifts them into
+regions no demo used (TaskSpec.held_out). Each rollout gets a fresh twin;
 a rollout that raises is reported with its error and counted as a failure, and the run
 goes on. Every rate carries its Wilson 95 % interval (evaluation/stats.py).
 """
@@ -34,6 +36,7 @@ from robograsp.sim.scene import SceneConfig
 from robograsp.sim.twin import Twin
 from robograsp.tasks.registry import get_task
 from robograsp.tasks.seeding import placement_rng
+from robograsp.tasks.spec import PLACEMENT_SPLITS, Placement
 
 # Evaluation scenes come from the `eval` placement stream, which no demonstration source
 # draws from (robograsp/tasks/seeding.py), whatever seed either side is given.
@@ -54,11 +57,15 @@ class EvalConfig:
     device: str = "cpu"
     inference_steps: int | None = None  # DDIM steps at act() (default: the checkpoint's)
     action_steps: int | None = None  # actions executed per chunk (default: the checkpoint's)
+    placements: str = "seen"  # PLACEMENT_SPLITS
     scene: SceneConfig = field(default_factory=SceneConfig)
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
             raise ConfigError(f"--episodes must be >= 1, got {self.episodes}")
+        if self.placements not in PLACEMENT_SPLITS:
+            raise ConfigError(f"--placements {self.placements!r}: expected one of "
+                              f"{list(PLACEMENT_SPLITS)}")
         task = get_task(self.task)
         if self.target is not None:
             task.target(self.target)
@@ -112,6 +119,7 @@ class EvalResult:
     per_target: dict[str, TargetReport] = field(default_factory=dict)
     rollouts: list[dict] = field(default_factory=list)
     wall_s: float = 0.0
+    placements: str = "seen"
 
     def total(self) -> TargetReport:
         t = TargetReport()
@@ -130,16 +138,24 @@ class EvalResult:
     def to_json(self) -> dict:
         total = self.total()
         return {"checkpoint": self.checkpoint, "policy": self.policy, "task": self.task,
-                "seed": self.seed, "box_source": self.box_source, "tsr": total.tsr,
+                "seed": self.seed, "placements": self.placements,
+                "box_source": self.box_source, "tsr": total.tsr,
                 "gsr": total.gsr, "episodes": total.episodes, "errors": total.errors,
                 "per_target": {k: v.to_json() for k, v in self.per_target.items()},
                 "rollouts": self.rollouts, "wall_s": self.wall_s}
 
 
-def schedule(task_name: str, target: str | None, seed: int, i: int):
-    """Rollout i's target and placement (targets round-robin, then layouts in turn)."""
+def schedule(task_name: str, target: str | None, seed: int, i: int,
+             placements: str = "seen") -> tuple[str, Placement]:
+    """Rollout i's target and placement: targets round-robin; for `seen`, the target's
+    layouts in turn with fresh jitter, for `held-out` a layout drawn and shifted into a
+    region no demo used. Each split has its own stream, so the two never share draws."""
     task = get_task(task_name)
     name, index = episode_schedule(task, target, i)
+    if placements == "held-out":
+        return name, task.held_out(name, placement_rng("held-out", seed, i))
+    if placements != "seen":
+        raise ConfigError(f"placements {placements!r}: expected one of {list(PLACEMENT_SPLITS)}")
     return name, task.placement(name, index, placement_rng("eval", seed, i))
 
 
@@ -167,14 +183,16 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
     robot = load_robot_spec(cfg.robot)
     ik = IKController(robot)
     show = sys.stderr.isatty() if progress is None else progress
-    result = EvalResult(str(cfg.checkpoint), policy.kind, task.name, cfg.seed, "")
+    result = EvalResult(str(cfg.checkpoint), policy.kind, task.name, cfg.seed, "",
+                        placements=cfg.placements)
     bar = tqdm(range(cfg.episodes), desc=f"eval {policy.kind} {task.name}", unit="ep",
                disable=not show)
     for i in bar:
-        name, placement = schedule(task.name, cfg.target, cfg.seed, i)
+        name, placement = schedule(task.name, cfg.target, cfg.seed, i, cfg.placements)
         report = result.per_target.setdefault(name, TargetReport())
         report.episodes += 1
         record = {"index": i, "target": name, "placement": placement.index,
+                  "split": placement.split,
                   "positions": {k: list(v) for k, v in placement.positions.items()}}
         try:
             with Twin(robot, task, name, placement, cfg.scene) as twin:
@@ -214,7 +232,7 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
 
 def print_report(result: EvalResult) -> None:
     print(f"{result.policy} on {result.task} (box: {result.box_source or 'n/a'}, "
-          f"seed {result.seed})")
+          f"{result.placements} placements, seed {result.seed})")
     print(f"{'target':<22}{'TSR %':>7}{'95% CI':>13}{'GSR %':>7}{'eps':>5}{'attempts':>9}"
           f"{'wrong obj':>10}{'boxes %':>8}{'time s':>8}")
     rows = list(result.per_target.items()) + [("all", result.total())]

@@ -2,8 +2,10 @@
 the twin.
 
 Per task: collect expert demos in the paper's proportions -> train the grasp detector ->
-auto-label every frame -> train DP and RoboGrasp on identical data -> evaluate both on
-identical seeded placements -> results.md / results.csv / charts.
+auto-label every frame -> train DP and RoboGrasp on identical data, `train_seeds` runs
+each -> evaluate every run on seen layouts and on held-out placements (regions no demo
+used), DP and RoboGrasp of seed k on the same placements -> results.md / results.csv /
+charts.
 
 Every stage records what it produced and how long it took in OUT/stages/<stage>.json, after
 its outputs are complete; a rerun skips a stage whose record exists and whose outputs are
@@ -26,10 +28,17 @@ from pathlib import Path
 
 from robograsp.collect import CollectConfig, collect
 from robograsp.errors import RoboGraspError
-from robograsp.evaluation.reproduce_plan import (MODELS, TASKS, ReproducePreset,
-                                                 demos_for, eval_episodes_for, uses_detector)
+from robograsp.evaluation.reproduce_plan import (
+    MODELS,
+    TASKS,
+    ReproducePreset,
+    demos_for,
+    eval_episodes_for,
+    uses_detector,
+)
 from robograsp.evaluation.reproduce_report import write_report
 from robograsp.tasks.registry import get_task
+from robograsp.tasks.spec import PLACEMENT_SPLITS
 
 SEED_COLLECT = 1
 SEED_EVAL = 1000
@@ -115,7 +124,7 @@ class Pipeline:
         export = export_yolo_dataset(ExportConfig(dirs=(self.episodes_dir(task),),
                                                   out=root / "yolo",
                                                   frames=self.preset.detector_frames))
-        overrides = {k: v for k, v in (("epochs", self.preset.detector_epochs),
+        overrides = {k: v for k, v in (("epochs", self.preset.detector_epochs_for(task)),
                                        ("imgsz", self.preset.detector_imgsz)) if v is not None}
         self.log(f"[reproduce] detector {task}: {export.train_frames} train / "
                  f"{export.val_frames} val frames")
@@ -136,8 +145,8 @@ class Pipeline:
         res = label_episodes(self.episodes_dir(task), Path(str(detector["weights"])))
         return self._finish(stage, t0, **asdict(res))
 
-    def run_dir(self, task: str, model: str) -> Path:
-        return self.out / "policies" / task / model
+    def run_dir(self, task: str, model: str, seed: int) -> Path:
+        return self.out / "policies" / task / model / f"seed{seed}"
 
     def _subprocess(self, stage: str, args: list[str]) -> subprocess.Popen:
         log = open(self.out / "logs" / f"{stage.replace('/', '__')}.log", "w")
@@ -180,38 +189,48 @@ class Pipeline:
 
     def train_stage(self, task: str) -> dict:
         jobs = []
-        for model in MODELS:
-            run = self.run_dir(task, model)
-            args = ["train", "--policy", model, "--data", str(self.episodes_dir(task)),
-                    "--preset", self.preset.policy_preset, "--out", str(run), "--threads", "1",
-                    "--json"]
-            if self.preset.policy_steps is not None:
-                args += ["--steps", str(self.preset.policy_steps)]
-            if run.exists() and (run / "checkpoints" / "last.pt").exists():
-                args.append("--resume")
-            jobs.append((f"train/{task}/{model}", args, [run / "checkpoints" / "last.pt"],
-                         {"run_dir": str(run)}))
+        # Seed by seed, so DP and RoboGrasp of one seed train side by side.
+        for seed in range(self.preset.train_seeds):
+            for model in MODELS:
+                run = self.run_dir(task, model, seed)
+                args = ["train", "--policy", model, "--data", str(self.episodes_dir(task)),
+                        "--preset", self.preset.policy_preset, "--out", str(run),
+                        "--threads", "1", "--seed", str(seed),
+                        "--precision", self.preset.precision, "--json"]
+                if self.preset.channels_last:
+                    args.append("--channels-last")
+                if self.preset.policy_steps is not None:
+                    args += ["--steps", str(self.preset.policy_steps)]
+                if run.exists() and (run / "checkpoints" / "last.pt").exists():
+                    args.append("--resume")
+                jobs.append((f"train/{task}/{model}/seed{seed}", args,
+                             [run / "checkpoints" / "last.pt"],
+                             {"run_dir": str(run), "seed": seed}))
         return self._run_parallel(jobs)
 
-    def eval_path(self, task: str, model: str) -> Path:
-        return self.out / "eval" / task / f"{model}.json"
+    def eval_path(self, task: str, model: str, seed: int, split: str) -> Path:
+        return self.out / "eval" / task / f"{model}_seed{seed}_{split}.json"
 
     def eval_stage(self, task: str, detector: dict | None) -> dict:
-        """One `robograsp eval` per model over all targets: targets round-robin, then
-        placements in turn, so every target gets max_positions * eval_per_position
-        rollouts (a one-position target meets its position that often, jittered)."""
+        """One `robograsp eval` per model, training seed and placement split over all
+        targets (round-robin), n rollouts per target. The runs of seed k meet the
+        placements of evaluation seed SEED_EVAL + k: DP and RoboGrasp the same ones, the
+        seeds different ones, none a demo's."""
         spec = get_task(task)
-        per_target = max(eval_episodes_for(t, self.preset) for t in spec.targets)
         jobs = []
-        for model in MODELS:
-            path = self.eval_path(task, model)
-            args = ["eval", "--checkpoint", str(self.run_dir(task, model)), "--task", task,
-                    "--episodes", str(per_target * len(spec.targets)), "--seed",
-                    str(SEED_EVAL), "--max-seconds", str(self.preset.max_seconds),
-                    "--out", str(path)]
-            if model == "robograsp" and detector is not None:
-                args += ["--detector", str(detector["weights"])]
-            jobs.append((f"eval/{task}/{model}", args, [path], {"report": str(path)}))
+        for seed in range(self.preset.train_seeds):
+            for split in PLACEMENT_SPLITS:
+                n = eval_episodes_for(split, self.preset)
+                for model in MODELS:
+                    path = self.eval_path(task, model, seed, split)
+                    args = ["eval", "--checkpoint", str(self.run_dir(task, model, seed)),
+                            "--task", task, "--episodes", str(n * len(spec.targets)),
+                            "--seed", str(SEED_EVAL + seed), "--placements", split,
+                            "--max-seconds", str(self.preset.max_seconds), "--out", str(path)]
+                    if model == "robograsp" and detector is not None:
+                        args += ["--detector", str(detector["weights"])]
+                    jobs.append((f"eval/{task}/{model}/seed{seed}/{split}", args, [path],
+                                 {"report": str(path), "seed": seed, "split": split}))
         return self._run_parallel(jobs)
 
     def run(self) -> Path:

@@ -37,11 +37,14 @@ PAPER_TABLE1: dict[str, dict[str, tuple[float, float]]] = {
 @dataclass(frozen=True)
 class ReproducePreset:
     """demo_scale: fraction of the paper's demos; policy_preset / policy_steps: `robograsp
-    train` preset and step budget (None: the preset's); detector_*: `detector train`
-    settings (None: its defaults); eval_per_position: rollouts per placement and target;
-    eval_min: at least this many rollouts per target (a one-position PickGoods item would
-    otherwise get a handful, and its rate would move in steps of 50 %);
-    parallel: how many train / eval subprocesses run at once (1 torch thread each)."""
+    train` preset and step budget (None: the preset's); precision / channels_last: its
+    `--precision` and `--channels-last`; train_seeds: training runs per model and task
+    (seeds 0..n-1; rows pool them); detector_*: `detector train` settings (None: its
+    defaults; detector_task_epochs overrides the epochs per task); eval_seen /
+    eval_held_out: rollouts per target and training seed on each placement split (the
+    runs of seed k meet the placements of evaluation seed 1000 + k, DP and RoboGrasp the
+    same ones); parallel: how many train / eval subprocesses run at once (1 torch thread
+    each)."""
 
     name: str
     demo_scale: float
@@ -50,22 +53,34 @@ class ReproducePreset:
     detector_frames: int
     detector_epochs: int | None
     detector_imgsz: int | None
-    eval_per_position: int
     max_seconds: float
     parallel: int
-    eval_cap: int | None = None  # at most this many rollouts per target
-    eval_min: int = 1
+    train_seeds: int
+    eval_seen: int
+    eval_held_out: int
+    precision: str = "fp32"
+    channels_last: bool = False
+    detector_task_epochs: tuple[tuple[str, int], ...] = ()
+
+    def detector_epochs_for(self, task: str) -> int | None:
+        return dict(self.detector_task_epochs).get(task, self.detector_epochs)
 
 
 PRESETS: dict[str, ReproducePreset] = {
     # CI: every stage runs, on a handful of episodes; the numbers mean nothing.
-    "quick": ReproducePreset("quick", 0.005, "quick", 20, 24, 1, 96, 1, 1.5, 2, eval_cap=1),
-    # Two CPU cores in under two hours (see docs/results/). 1500 policy steps, not the
-    # train preset's 1000: the loss still fell at 1000, and the budget had ~45 min spare.
-    "cpu": ReproducePreset("cpu", 0.1, "cpu", 1500, 400, None, None, 2, 15.0, 2, eval_min=8),
+    "quick": ReproducePreset("quick", 0.005, "quick", 20, 24, 1, 96, 1.5, 2, train_seeds=2,
+                             eval_seen=1, eval_held_out=1),
+    # Two CPU cores in under two hours (see docs/results/): 2 training seeds per model,
+    # 20 held-out and 8 seen rollouts per target and model. What it trades for the time:
+    # 1000 policy steps (the committed 1-seed run used 1500), bf16 autocast with NHWC
+    # convolutions (2.0x a step on this CPU), 12 detector epochs on PickBig (mAP50 passes
+    # 0.98 by epoch 7 there; PickCup keeps 25, it needs 21: docs/benchmarks.md).
+    "cpu": ReproducePreset("cpu", 0.1, "cpu", 1000, 400, None, None, 15.0, 2, train_seeds=2,
+                           eval_seen=4, eval_held_out=10, precision="bf16",
+                           channels_last=True, detector_task_epochs=(("pick_big", 12),)),
     # The paper's data and model sizes, for a GPU.
-    "paper": ReproducePreset("paper", 1.0, "paper", None, 500, None, None, 5, 15.0, 1,
-                             eval_min=20),
+    "paper": ReproducePreset("paper", 1.0, "paper", None, 500, None, None, 15.0, 1,
+                             train_seeds=2, eval_seen=10, eval_held_out=10),
 }
 
 
@@ -79,9 +94,9 @@ def demos_for(target: TargetSpec, preset: ReproducePreset) -> int:
     return max(len(target.layouts), math.ceil(target.paper_demos * preset.demo_scale - 1e-9))
 
 
-def eval_episodes_for(target: TargetSpec, preset: ReproducePreset) -> int:
-    n = max(len(target.layouts) * preset.eval_per_position, preset.eval_min)
-    return n if preset.eval_cap is None else min(n, preset.eval_cap)
+def eval_episodes_for(split: str, preset: ReproducePreset) -> int:
+    """Rollouts per target, model and training seed on placement split `split`."""
+    return {"seen": preset.eval_seen, "held-out": preset.eval_held_out}[split]
 
 
 def uses_detector(task: str) -> bool:

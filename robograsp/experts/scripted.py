@@ -36,8 +36,8 @@ def grasp_point(obj: ObjectSpec, origin: FloatArray) -> FloatArray:
 def pre_grasp_command(obj: ObjectSpec, max_opening: float) -> float:
     """Gripper command that opens the pads to the grasp width plus a margin.
 
-    Never more than half closed: a command past CLOSE_THRESHOLD (0.5) is a grasp attempt,
-    and the approach must not count as one.
+    Never more than half closed, so the pads stay clear of the object on the way down
+    (pre-shaping touches nothing, so it is no grasp attempt: robograsp/tasks/metrics.py).
     """
     margin = 0.035 if obj.strategy == "diameter" else 0.03
     opening = min(max(obj.grasp_width + margin, 0.55 * max_opening), max_opening)

@@ -8,7 +8,14 @@ import os
 from datetime import datetime
 from pathlib import Path
 
-from robograsp.policies.config import BOX_SOURCES, POLICY_TYPES, PRESETS, preset, with_overrides
+from robograsp.policies.config import (
+    BOX_SOURCES,
+    POLICY_TYPES,
+    PRECISIONS,
+    PRESETS,
+    preset,
+    with_overrides,
+)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -21,7 +28,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
                                 num_inference_steps=args.inference_steps)
     train_cfg = with_overrides(chosen.train, steps=args.steps, batch_size=args.batch_size,
                                lr=args.lr, seed=args.seed, num_threads=args.threads,
-                               checkpoint_every=args.checkpoint_every)
+                               checkpoint_every=args.checkpoint_every,
+                               precision=args.precision,
+                               channels_last=True if args.channels_last else None)
     out = args.out or Path("runs") / (f"{args.policy}_{args.preset}_"
                                       f"{datetime.now().strftime('%Y%m%dT%H%M%S')}")
     result = train_policy(args.data, policy_cfg, train_cfg, out, resume=args.resume,
@@ -63,6 +72,11 @@ def add_policy_commands(sub: argparse._SubParsersAction) -> None:
                    help="torch CPU threads (default: all cores; use 1 on a busy machine)")
     t.add_argument("--backbone-weights", type=Path, default=None,
                    help="local torchvision ResNet weights (nothing is downloaded)")
+    t.add_argument("--precision", choices=PRECISIONS, default=None,
+                   help="bf16: autocast convolutions and matmuls to bfloat16 (about 1.6x "
+                   "faster on CPUs with AMX/AVX512-BF16; default: the preset's, fp32)")
+    t.add_argument("--channels-last", action="store_true",
+                   help="NHWC convolutions (faster with oneDNN on CPU)")
     t.add_argument("--include-failures", action="store_true",
                    help="also train on episodes whose success attr is false")
     t.add_argument("--json", action="store_true", help="print a final JSON line")

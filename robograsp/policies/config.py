@@ -15,6 +15,7 @@ POLICY_TYPES = ("dp", "robograsp")
 BACKBONES = ("small", "resnet18", "resnet34")
 BOX_SOURCES = ("pred", "gt", "auto")
 PRESETS = ("quick", "cpu", "paper")
+PRECISIONS = ("fp32", "bf16")
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,13 @@ class PolicyConfig:
 @dataclass(frozen=True)
 class TrainConfig:
     """The optimisation. lr follows a cosine schedule after `warmup_steps` of linear warmup;
-    EMA decay warms up as in Diffusion Policy (power 0.75) up to `ema_max_decay`."""
+    EMA decay warms up as in Diffusion Policy (power 0.75) up to `ema_max_decay`.
+
+    precision: "fp32", or "bf16" for autocast of convolutions and matmuls to bfloat16
+    (weights, optimiser state, the loss and normalisation stay float32; checkpoints are
+    float32 either way). channels_last: NHWC convolutions, faster on CPUs with oneDNN.
+    Measured on the 2-core dev machine (AMX, one thread, cpu preset, batch 64): 0.84 s a
+    step in fp32, 0.43 s with both (docs/benchmarks.md)."""
 
     steps: int = 1000
     batch_size: int = 64
@@ -109,8 +116,12 @@ class TrainConfig:
     log_every: int = 10
     seed: int = 0
     num_threads: int = 0  # 0: torch's default
+    precision: str = "fp32"
+    channels_last: bool = False
 
     def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise ConfigError(unknown_choice("precision", self.precision, PRECISIONS))
         if self.steps < 1:
             raise ConfigError(f"--steps must be >= 1, got {self.steps}")
         if self.batch_size < 1:

@@ -138,6 +138,9 @@ def _train(data: list[Path], policy_cfg: PolicyConfig, train_cfg: TrainConfig, o
     torch.manual_seed(train_cfg.seed)  # the same initial weights on every rank
     model = DiffusionPolicyModel(policy_cfg, dataset.box_dim, dataset.action_dim,
                                  backbone_weights).to(dev)
+    if train_cfg.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    bf16 = train_cfg.precision == "bf16"
     ema = EMA(model, train_cfg.ema_power, train_cfg.ema_max_decay)
     optimizer = torch.optim.AdamW(model.parameters(), lr=train_cfg.lr,
                                   betas=(0.9, 0.95), weight_decay=train_cfg.weight_decay)
@@ -192,7 +195,8 @@ def _train(data: list[Path], policy_cfg: PolicyConfig, train_cfg: TrainConfig, o
         idx = np.random.default_rng(seed).integers(0, len(dataset), train_cfg.batch_size)
         batch = _to(dataset.batch(idx.tolist(), gen, train=True), dev)
         dev_gen = gen if dev.type == "cpu" else torch.Generator(dev).manual_seed(seed)
-        loss = net(batch, dev_gen)
+        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=bf16):
+            loss = net(batch, dev_gen)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)

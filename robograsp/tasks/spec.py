@@ -19,6 +19,19 @@ from robograsp.tasks.objects import ObjectSpec
 LIFT_HEIGHT = 0.10  # [m]
 HOLD_TIME = 1.0  # [s]
 
+PLACEMENT_SPLITS = ("seen", "held-out")
+# Held-out placements: a paper layout shifted as a whole (so objects keep their spacing) by
+# an offset whose larger component lies in [2 * jitter + HELD_OUT_MARGIN,
+# + HELD_OUT_SPREAD], and kept only if every object's centre stays that far (per axis)
+# from every position the same object has in any demo layout of the task: no demo, whose
+# positions are a layout +- jitter, comes within HELD_OUT_MARGIN of a held-out scene.
+HELD_OUT_MARGIN = 0.005  # [m]
+HELD_OUT_SPREAD = 0.02  # [m]
+# The table region every held-out object centre stays in (base frame, [m]): the span of
+# the paper layouts, where the arm reaches top-down and the front camera sees the table.
+HELD_OUT_WORKSPACE = ((0.38, 0.62), (-0.23, 0.23))
+_HELD_OUT_TRIES = 1000
+
 
 @dataclass(frozen=True)
 class Placement:
@@ -26,6 +39,7 @@ class Placement:
 
     index: int
     positions: dict[str, tuple[float, float]]
+    split: str = "seen"  # "seen": a paper layout + jitter; "held-out": see held_out()
 
 
 @dataclass(frozen=True)
@@ -106,3 +120,38 @@ class TaskSpec:
             dx, dy = rng.uniform(-self.jitter, self.jitter, size=2)
             positions[obj] = (x + float(dx), y + float(dy))
         return Placement(index=index, positions=positions)
+
+    def demo_positions(self, obj: str) -> np.ndarray:
+        """(n, 2): every layout position object `obj` has in any target of the task."""
+        xy = [pos for t in self.targets for layout in t.layouts
+              for o, pos in zip(t.present, layout) if o == obj]
+        return np.array(xy, dtype=np.float64).reshape(-1, 2)
+
+    def held_out(self, target: str | None, rng: np.random.Generator) -> Placement:
+        """A placement in a region no demo used (see HELD_OUT_MARGIN): one of the target's
+        layouts, drawn from `rng`, shifted as a whole, then jittered as usual."""
+        spec = self.target(target)
+        lo = 2 * self.jitter + HELD_OUT_MARGIN
+        hi = lo + HELD_OUT_SPREAD
+        demo = {o: self.demo_positions(o) for o in spec.present}
+        (x0, x1), (y0, y1) = HELD_OUT_WORKSPACE
+        for _ in range(_HELD_OUT_TRIES):
+            index = int(rng.integers(len(spec.layouts)))
+            shift = rng.uniform(-hi, hi, size=2)
+            if np.abs(shift).max() < lo:
+                continue
+            centres = np.asarray(spec.layouts[index], dtype=np.float64) + shift
+            if not ((x0 <= centres[:, 0]).all() and (centres[:, 0] <= x1).all()
+                    and (y0 <= centres[:, 1]).all() and (centres[:, 1] <= y1).all()):
+                continue
+            if all(np.abs(demo[o] - c).max(axis=1).min() >= lo
+                   for o, c in zip(spec.present, centres)):
+                break
+        else:
+            raise TaskError(f"{self.name}/{spec.name}: no held-out placement found in "
+                            f"{_HELD_OUT_TRIES} draws (layouts too dense for the workspace)")
+        positions = {}
+        for obj, (x, y) in zip(spec.present, centres):
+            dx, dy = rng.uniform(-self.jitter, self.jitter, size=2)
+            positions[obj] = (float(x + dx), float(y + dy))
+        return Placement(index=index, positions=positions, split="held-out")

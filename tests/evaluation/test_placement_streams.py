@@ -10,10 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robograsp.collect import CollectConfig, collect, demo_scene
+from robograsp.collect import CollectConfig, _run_episode, collect, demo_scene
+from robograsp.control.ik import IKController
 from robograsp.data.reader import EpisodeReader
+from robograsp.errors import ConfigError
 from robograsp.evaluation.evaluate import DEFAULT_SEED, schedule
+from robograsp.sim.robot_spec import load_robot_spec
+from robograsp.sim.twin import Twin
 from robograsp.tasks.registry import TASKS, get_task
+from robograsp.tasks.spec import HELD_OUT_MARGIN, HELD_OUT_WORKSPACE
 
 
 def _xy(placement) -> np.ndarray:  # type: ignore[no-untyped-def]
@@ -63,3 +68,49 @@ def test_collected_episodes_start_where_the_demo_stream_says(tmp_path: Path) -> 
                    for s in (7, DEFAULT_SEED) for j in range(8)]
         assert own < 1e-3, f"episode {i} starts {own * 1000:.1f} mm from its demo placement"
         assert own < min(others), f"episode {i} is nearer another scene than its own"
+
+
+@pytest.mark.parametrize("task_name", sorted(TASKS))
+def test_held_out_placements_lie_where_no_demo_ever_was(task_name: str) -> None:
+    """Every object of a held-out scene is at least HELD_OUT_MARGIN (per axis) from any
+    position a demo could have put the same object at (a layout +- jitter), in any target,
+    and inside the workspace the arm and cameras cover."""
+    task = get_task(task_name)
+    (x0, x1), (y0, y1) = HELD_OUT_WORKSPACE
+    for target in task.target_names:
+        for i in range(48):
+            name, placement = schedule(task_name, target, DEFAULT_SEED, i, "held-out")
+            assert placement.split == "held-out"
+            for obj, xy in placement.positions.items():
+                demo = task.demo_positions(obj)
+                gap = float(np.abs(demo - np.asarray(xy)).max(axis=1).min()) - task.jitter
+                assert gap >= HELD_OUT_MARGIN - 1e-9, (target, i, obj, xy, gap)
+                assert x0 - task.jitter <= xy[0] <= x1 + task.jitter
+                assert y0 - task.jitter <= xy[1] <= y1 + task.jitter
+
+
+def test_held_out_and_seen_splits_differ_and_repeat_per_seed() -> None:
+    a = [schedule("pick_cup", None, 1000, i, "held-out")[1].positions for i in range(10)]
+    b = [schedule("pick_cup", None, 1000, i, "held-out")[1].positions for i in range(10)]
+    c = [schedule("pick_cup", None, 1001, i, "held-out")[1].positions for i in range(10)]
+    seen = [schedule("pick_cup", None, 1000, i, "seen")[1].positions for i in range(10)]
+    assert a == b, "the same seed must give every model the same held-out placements"
+    assert a != c and a != seen
+    with pytest.raises(ConfigError, match="placements"):
+        schedule("pick_cup", None, 1000, 0, "unseen")
+
+
+@pytest.mark.parametrize("task_name", sorted(TASKS))
+def test_the_expert_picks_on_held_out_placements(task_name: str) -> None:
+    """Held-out scenes are reachable and graspable: the scripted expert lifts the target
+    (80/80 over all targets when the split was built, 8 per target)."""
+    task = get_task(task_name)
+    robot = load_robot_spec("rg6")
+    ik = IKController(robot)
+    cfg = CollectConfig(task=task_name, episodes=1, out=Path("unused"), record=False)
+    for i, target in enumerate(task.target_names[:2]):
+        _, placement = schedule(task_name, target, DEFAULT_SEED, i, "held-out")
+        with Twin(robot, task, target, placement, cfg.scene) as twin:
+            ok, attempts, grasps, _ = _run_episode(cfg, task, twin, ik,
+                                                    np.random.default_rng(i), placement.index)
+        assert ok and attempts == 1 and grasps == 1, (target, placement.positions)

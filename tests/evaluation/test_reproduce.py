@@ -32,16 +32,18 @@ def test_demo_counts_follow_the_papers_proportions() -> None:
                    "blue_plastic_cup_fewshot": 2, "green_mug": 1}
     assert demos_for(get_task("pick_big").targets[0], cpu) == 60
     assert demos_for(get_task("pick_big").targets[0], PRESETS["paper"]) == 600
-    # Every position gets demos and evaluation rollouts, however small the scale.
+    # Every position gets demos, however small the scale.
     quick = PRESETS["quick"]
     for task in ("pick_big", "pick_cup", "pick_goods"):
         for t in get_task(task).targets:
             assert demos_for(t, quick) >= len(t.layouts)
-            assert eval_episodes_for(t, quick) >= 1
-    # A one-position PickGoods item still gets 8 rollouts at `cpu`: its rate moves in
-    # steps of 12.5 %, not 50 %.
-    assert {eval_episodes_for(t, cpu) for t in get_task("pick_goods").targets} == {8}
-    assert eval_episodes_for(get_task("pick_big").targets[0], cpu) == 16
+    # The honest protocol at `cpu`: >= 2 training seeds, >= 20 held-out rollouts per target
+    # and model once the seeds are pooled, and every layout of a target met on `seen`.
+    assert cpu.train_seeds >= 2
+    assert cpu.train_seeds * eval_episodes_for("held-out", cpu) >= 20
+    most_layouts = max(len(t.layouts) for task in ("pick_big", "pick_cup", "pick_goods")
+                       for t in get_task(task).targets if len(t.layouts) <= 4)
+    assert eval_episodes_for("seen", cpu) >= most_layouts
 
 
 @pytest.mark.slow
@@ -54,39 +56,52 @@ def test_quick_reproduction_end_to_end_and_resume(tmp_path: Path) -> None:
         rows = list(csv.DictReader(f))
     assert list(rows[0]) == ["Task", "Target", "Demos", "Positions", "Grasp strategy",
                              "Model", "Placements", "Rollouts", "TSR", "TSR CI95 low",
-                             "TSR CI95 high", "p vs DP", "GSR", "Attempts", "Train seeds",
-                             "Paper TSR", "Paper GSR"]
+                             "TSR CI95 high", "p vs DP", "GSR", "Attempts",
+                             "Attempts per rollout", "Wrong-object lifts", "Box rate",
+                             "Train seeds", "Paper TSR", "Paper GSR"]
     # Every rate with its interval; a p-value on RoboGrasp rows only, in [0, 1].
     for r in rows:
         assert float(r["TSR CI95 low"]) <= float(r["TSR"]) <= float(r["TSR CI95 high"])
         assert (r["p vs DP"] == "") == (r["Model"] == "DP")
         assert r["Model"] == "DP" or 0.0 <= float(r["p vs DP"]) <= 1.0
-    # PickBig's one target + PickGoods' four, each for DP and RoboGrasp.
-    assert len(rows) == 10
+    # PickBig's one target + PickGoods' four, each for DP and RoboGrasp, on both splits;
+    # each row pools the quick preset's 2 training seeds (1 rollout per seed).
+    assert len(rows) == 20
     assert {r["Model"] for r in rows} == {"DP", "RoboGrasp"}
-    big = [r for r in rows if r["Target"] == "big_block"]
+    assert {r["Placements"] for r in rows} == {"seen", "held-out"}
+    assert {r["Train seeds"] for r in rows} == {"2"} and {r["Rollouts"] for r in rows} == {"2"}
+    big = [r for r in rows if r["Target"] == "big_block" and r["Placements"] == "held-out"]
     assert [r["Paper TSR"] for r in big] == ["67.5", "97.5"]
-    assert all(0.0 <= float(r["TSR"]) <= 100.0 and r["Rollouts"] != "" for r in rows)
+    assert all(0.0 <= float(r["TSR"]) <= 100.0 for r in rows)
+    # Two seeds trained two different policies from the same data.
+    runs = out / "policies" / "pick_big" / "dp"
+    assert (runs / "seed0").is_dir() and (runs / "seed1").is_dir()
+    assert json.loads((runs / "seed1" / "config.json").read_text())["train_config"]["seed"] == 1
     for chart in ("tsr.png", "gsr.png"):
         assert (out / chart).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (out / "results.md").read_text()
     assert "| PickBig | big_block |" in md and "Wall-clock" in md
-    assert "## Pooled over targets" in md and "n=" in md
+    assert "## Pooled over targets" in md and "| PickBig | held-out |" in md
     # The detector ran and labelled PickBig's frames; PickGoods uses the prompt box.
     assert (out / "stages" / "detector__pick_big.json").exists()
     assert not (out / "stages" / "detector__pick_goods.json").exists()
-    rg = json.loads((out / "eval" / "pick_big" / "robograsp.json").read_text())
-    assert rg["box_source"] == "detector"
-    goods = json.loads((out / "eval" / "pick_goods" / "robograsp.json").read_text())
-    assert goods["box_source"] == "prompt"
+    rg = json.loads((out / "eval" / "pick_big" / "robograsp_seed0_held-out.json").read_text())
+    assert rg["box_source"] == "detector" and rg["placements"] == "held-out"
+    goods = json.loads((out / "eval" / "pick_goods" / "robograsp_seed1_seen.json").read_text())
+    assert goods["box_source"] == "prompt" and goods["seed"] == 1001
+    # DP and RoboGrasp of one seed met the same placements; the two seeds different ones.
+    def placements(model: str, seed: int) -> list:
+        path = out / "eval" / "pick_big" / f"{model}_seed{seed}_held-out.json"
+        return [r["positions"] for r in json.loads(path.read_text())["rollouts"]]
+    assert placements("dp", 0) == placements("robograsp", 0) != placements("dp", 1)
 
     # Resume: with one evaluation lost, only that evaluation runs again.
     records = {p.name: p.read_text() for p in (out / "stages").glob("*.json")}
-    (out / "eval" / "pick_goods" / "dp.json").unlink()
+    (out / "eval" / "pick_goods" / "dp_seed0_held-out.json").unlink()
     second = _reproduce(out, *tasks)
     assert second.returncode == 0, second.stderr[-3000:]
     started = [ln for ln in second.stderr.splitlines() if ln.endswith("...")]
-    assert started == ["[reproduce] eval/pick_goods/dp ..."]
+    assert started == ["[reproduce] eval/pick_goods/dp/seed0/held-out ..."]
     for name, text in records.items():
-        if name != "eval__pick_goods__dp.json":
+        if name != "eval__pick_goods__dp__seed0__held-out.json":
             assert (out / "stages" / name).read_text() == text
