@@ -93,8 +93,8 @@ def pick_step(action: np.ndarray, grip_col: int, moment: str) -> int:
     """The step to draw: "close" = the one before the full-close command (gripper around the
     grasp region), "approach" = the first one with the tool above the grasp point, about to
     descend (the target unoccluded by the fingers)."""
-    # The full-close command (1.0), not metrics.CLOSE_THRESHOLD: the pre-grasp opening is a
-    # partial command of its own (at most the threshold), so only 1.0 marks the closure.
+    # The full-close command (1.0): the pre-grasp opening is a partial command of its own
+    # (at most 0.45), so only 1.0 marks the closure.
     closing = np.flatnonzero(action[:, grip_col] >= FULL_CLOSE)
     if not closing.size:
         return len(action) // 2

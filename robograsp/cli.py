@@ -16,6 +16,7 @@ from robograsp.errors import RoboGraspError
 from robograsp.evaluation.cli import add_eval_commands
 from robograsp.nodes.cli import add_node_commands
 from robograsp.policies.cli import add_policy_commands
+from robograsp.tasks.registry import TASK_NAMES
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -170,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("collect", help="record scripted expert demonstrations in the twin")
-    p.add_argument("--task", required=True, choices=["pick_big", "pick_cup", "pick_goods"])
+    p.add_argument("--task", required=True, choices=list(TASK_NAMES))
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--out", type=Path, default=Path("recordings"))
     p.add_argument("--seed", type=int, default=0)

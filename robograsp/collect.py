@@ -15,6 +15,7 @@ from robograsp.data.meta import CameraInfo, EpisodeMeta
 from robograsp.data.writer import EpisodeWriter
 from robograsp.errors import ConfigError
 from robograsp.experts.scripted import ScriptedExpert
+from robograsp.prompt import draw_like_an_operator
 from robograsp.sim.observe import observe
 from robograsp.sim.robot_spec import load_robot_spec
 from robograsp.sim.scene import SceneConfig
@@ -153,7 +154,7 @@ def _run_episode(cfg: CollectConfig, task: TaskSpec, twin: Twin, ik: IKControlle
         grasp.update(gripper)
         success.update()
 
-    writer = _open_writer(cfg, task, twin, placement) if cfg.record else None
+    writer = _open_writer(cfg, task, twin, placement, rng) if cfg.record else None
     try:
         done_at: float | None = None
         while twin.time < cfg.max_seconds:
@@ -178,8 +179,15 @@ def _run_episode(cfg: CollectConfig, task: TaskSpec, twin: Twin, ik: IKControlle
         raise
 
 
-def _open_writer(cfg: CollectConfig, task: TaskSpec, twin: Twin, placement: int) -> EpisodeWriter:
-    prompt = tuple(float(v) for v in twin.grasp_box(twin.target)) if task.prompted else None
+def _open_writer(cfg: CollectConfig, task: TaskSpec, twin: Twin, placement: int,
+                 rng: np.random.Generator) -> EpisodeWriter:
+    # A prompted task's demo is prompted as the app's operator prompts: a box dragged around
+    # the target, loose and off-centre (drawn after the expert planned, so the plan is the
+    # same as without it).
+    prompt = draw_like_an_operator(
+        twin.grasp_box(twin.target), task.class_names.index(twin.target),
+        cfg.scene.image_width, cfg.scene.image_height, rng).grasp_box() \
+        if task.prompted else None
     meta = EpisodeMeta(
         task=task.name, target=twin.target, robot=twin.robot.name, source="expert",
         fps=cfg.fps, class_names=task.class_names, action_layout=ACTION_LAYOUT,

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from robograsp.evaluation.evaluate import DEFAULT_SEED
 from robograsp.evaluation.reproduce_plan import TASKS
+from robograsp.tasks.registry import TASK_NAMES
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -46,7 +47,7 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
                        description="Run N seeded rollouts of a checkpoint; the same --seed "
                        "gives every model the same placements.")
     e.add_argument("--checkpoint", required=True, type=Path, help="run folder or .pt file")
-    e.add_argument("--task", required=True, choices=["pick_big", "pick_cup", "pick_goods"])
+    e.add_argument("--task", required=True, choices=list(TASK_NAMES))
     e.add_argument("--target", default=None, help="one target (default: all, round-robin)")
     e.add_argument("--episodes", type=int, default=10)
     e.add_argument("--detector", type=Path, default=None,

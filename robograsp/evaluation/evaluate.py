@@ -212,7 +212,7 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
             record.update(success=out.success, attempts=out.grasp_attempts,
                           grasp_successes=out.grasp_successes, time_s=out.duration_s,
                           detections=out.detections, steps=out.steps,
-                          wrong_object=out.wrong_object)
+                          wrong_object=out.wrong_object, prompt=out.prompt)
             if cfg.video_dir is not None and out.frames:
                 ok = "ok" if out.success else "fail"
                 record["video"] = str(write_video(

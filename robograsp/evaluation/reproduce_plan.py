@@ -15,11 +15,14 @@ from robograsp.errors import ConfigError, unknown_choice
 from robograsp.tasks.registry import get_task
 from robograsp.tasks.spec import TargetSpec
 
-TASKS = ("pick_big", "pick_cup", "pick_goods")
+# The paper's three tasks (Table 1), then the variants where the box must carry the target
+# (no paper numbers: the paper has no such rows).
+PAPER_TASKS = ("pick_big", "pick_cup", "pick_goods")
+TASKS = (*PAPER_TASKS, "pick_goods_shuffled")
 MODELS = ("dp", "robograsp")
 MODEL_LABEL = {"dp": "DP", "robograsp": "RoboGrasp"}
 
-# Table 1 of the paper (real robot): target -> model -> (TSR %, GSR %).
+# Table 1 of the paper (real robot): target -> model -> (TSR %, GSR %), for PAPER_TASKS.
 PAPER_TABLE1: dict[str, dict[str, tuple[float, float]]] = {
     "big_block": {"dp": (67.5, 66.25), "robograsp": (97.5, 96.25)},
     "grey_mug": {"dp": (95.0, 80.0), "robograsp": (100.0, 100.0)},
@@ -97,6 +100,11 @@ def demos_for(target: TargetSpec, preset: ReproducePreset) -> int:
 def eval_episodes_for(split: str, preset: ReproducePreset) -> int:
     """Rollouts per target, model and training seed on placement split `split`."""
     return {"seen": preset.eval_seen, "held-out": preset.eval_held_out}[split]
+
+
+def paper_numbers(task: str, target: str, model: str) -> tuple[float, float] | None:
+    """The paper's (TSR, GSR) for a row, or None (variants and targets it has no row for)."""
+    return PAPER_TABLE1.get(target, {}).get(model) if task in PAPER_TASKS else None
 
 
 def uses_detector(task: str) -> bool:

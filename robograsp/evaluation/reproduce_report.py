@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robograsp.evaluation.reproduce_plan import MODEL_LABEL, MODELS, PAPER_TABLE1, ReproducePreset
+from robograsp.evaluation.reproduce_plan import MODEL_LABEL, MODELS, ReproducePreset, paper_numbers
 from robograsp.evaluation.stats import fisher_exact, wilson
 from robograsp.tasks.registry import get_task
 from robograsp.tasks.spec import PLACEMENT_SPLITS
@@ -23,7 +23,8 @@ CSV_COLUMNS = ("Task", "Target", "Demos", "Positions", "Grasp strategy", "Model"
                "Placements", "Rollouts", "TSR", "TSR CI95 low", "TSR CI95 high", "p vs DP",
                "GSR", "Attempts", "Attempts per rollout", "Wrong-object lifts",
                "Box rate", "Train seeds", "Paper TSR", "Paper GSR")
-TASK_LABEL = {"pick_big": "PickBig", "pick_cup": "PickCup", "pick_goods": "PickGoods"}
+TASK_LABEL = {"pick_big": "PickBig", "pick_cup": "PickCup", "pick_goods": "PickGoods",
+              "pick_goods_shuffled": "PickGoods-shuffled"}
 _COUNTS = ("episodes", "successes", "attempts", "grasp_successes", "wrong_object_lifts")
 
 
@@ -56,7 +57,7 @@ def _rows(out: Path, tasks: tuple[str, ...], stages: dict) -> list[dict[str, obj
                 for model in MODELS:
                     per_target, seeds = reports[model]
                     per = per_target.get(target.name)
-                    paper = PAPER_TABLE1.get(target.name, {}).get(model)
+                    paper = paper_numbers(task, target.name, model)
                     row: dict[str, object] = {c: "" for c in CSV_COLUMNS}
                     row.update({
                         "Task": TASK_LABEL[task], "Target": target.name,

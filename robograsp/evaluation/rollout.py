@@ -6,8 +6,10 @@ is empty the policy is asked for a new chunk and its first `n_action_steps` are 
 each held for one control period through the same EE controller the expert used. The
 grasp box a RoboGrasp policy sees comes from the live detector on the front camera, under
 the same class rule as labelling (`box_classes`: any class of the task, never filtered to
-the true target), or, for prompted tasks, from the prompt given at the start (the target's
-box as the operator would draw it).
+the true target), or, for prompted tasks, from the prompt given at the start: a box drawn
+around the target the way an operator drags one on the dashboard (loose, off-centre,
+`robograsp.prompt.draw_like_an_operator`, seeded by the rollout's seed), never the exact
+ground-truth box.
 """
 
 from __future__ import annotations
@@ -23,12 +25,14 @@ from robograsp.control.ik import IKController
 from robograsp.data.schema import NO_BOX
 from robograsp.detection.detector import GraspDetector, box_classes
 from robograsp.policies.policy import Policy, PolicyObservation
+from robograsp.prompt import draw_like_an_operator
 from robograsp.sim.scene import FRONT_CAMERA
 from robograsp.sim.twin import Twin
 from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
 from robograsp.tasks.spec import LIFT_HEIGHT
 
 BOX_SOURCES = ("detector", "prompt", "gt", "none")
+PROMPT_STREAM = 0x960B  # the operator's drawing has its own stream, apart from the policy's
 
 
 @dataclass
@@ -41,6 +45,7 @@ class RolloutResult:
     box_source: str
     detections: int = 0  # steps where the detector returned a box
     wrong_object: str | None = None  # a non-target object lifted >= LIFT_HEIGHT, if any
+    prompt: list[float] | None = None  # the drawn prompt's grasp box (prompted tasks)
     error: str | None = None
     frames: list[np.ndarray] = field(default_factory=list, repr=False)
 
@@ -69,8 +74,7 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
     grasp = GraspMonitor(twin, twin.target)
     source = box_source_for(policy, twin, detector)
     class_names = twin.task.class_names
-    prompt = np.asarray(twin.grasp_box(twin.target), dtype=np.float64) \
-        if source == "prompt" else None
+    prompt: np.ndarray | None = None
     allowed = (box_classes(twin.task.prompted, twin.target, class_names, detector.names)
                if detector is not None else [])
     # A lifted object that is not the target: the box (or its absence) misled the policy.
@@ -92,7 +96,14 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
             box_names: tuple[str, ...] = detector.names
             result.detections += int(box[5] > 0)
         elif source == "prompt":
-            box, box_names = prompt, class_names  # type: ignore[assignment]
+            if prompt is None:  # drawn once, on the first front image, as an operator would
+                h, w = images[FRONT_CAMERA].shape[:2]
+                drawn = draw_like_an_operator(
+                    twin.grasp_box(twin.target), class_names.index(twin.target), w, h,
+                    np.random.default_rng([PROMPT_STREAM, seed]))
+                prompt = np.asarray(drawn.grasp_box(), dtype=np.float64)
+                result.prompt = [round(float(v), 5) for v in prompt]
+            box, box_names = prompt, class_names
         elif source == "gt":
             box, box_names = twin.grasp_box(twin.target), class_names
         else:

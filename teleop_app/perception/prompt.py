@@ -1,5 +1,5 @@
-"""Prompt boxes: the operator's grasp-box prompt in exact image pixels, and the mapping
-from a click or drag on the dashboard's 3D canvas to pixels of the front camera image.
+"""The mapping from a click or drag on the dashboard's 3D canvas to pixels of the front
+camera image, for the operator's prompt box (`robograsp.prompt.PromptBox`).
 
 The feed is drawn in the 3D scene as a plane (`FeedPlane`) with a fixed size per pixel;
 a screen point becomes a ray from the viewer's camera (OpenCV convention: +x right,
@@ -17,69 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robograsp.errors import RoboGraspError
-
-MIN_BOX_PX = 2  # a drag smaller than this is a click, not a box
-
-
-class PromptError(RoboGraspError):
-    """A prompt box is empty, outside the image, or names an unknown class."""
-
-
-@dataclass(frozen=True)
-class PromptBox:
-    """A prompt in image pixels (x0 < x1 <= width, y0 < y1 <= height) of class `cls`
-    (an index into the task's class names); `source` is "drawn" or "detection"."""
-
-    x0: float
-    y0: float
-    x1: float
-    y1: float
-    cls: int
-    width: int
-    height: int
-    source: str = "drawn"
-
-    def __post_init__(self) -> None:
-        if not (0 <= self.x0 < self.x1 <= self.width and 0 <= self.y0 < self.y1 <= self.height):
-            raise PromptError(f"prompt box ({self.x0:.1f}, {self.y0:.1f}, {self.x1:.1f}, "
-                              f"{self.y1:.1f}) px is empty or outside the "
-                              f"{self.width}x{self.height} image")
-
-    @classmethod
-    def from_corners(cls, a: tuple[float, float], b: tuple[float, float], label: int,
-                     width: int, height: int, source: str = "drawn") -> PromptBox:
-        """The box spanned by two corners, clipped to the image."""
-        x0, x1 = sorted((float(np.clip(a[0], 0, width)), float(np.clip(b[0], 0, width))))
-        y0, y1 = sorted((float(np.clip(a[1], 0, height)), float(np.clip(b[1], 0, height))))
-        if x1 - x0 < MIN_BOX_PX or y1 - y0 < MIN_BOX_PX:
-            raise PromptError(f"prompt box {x1 - x0:.0f}x{y1 - y0:.0f} px is too small "
-                              f"(drag at least {MIN_BOX_PX} px each way, on the image)")
-        return cls(x0, y0, x1, y1, label, width, height, source)
-
-    @classmethod
-    def from_grasp_box(cls, box: np.ndarray, width: int, height: int,
-                       source: str = "detection") -> PromptBox:
-        """From a normalised grasp box (cls, cx, cy, w, h, conf)."""
-        c, cx, cy, bw, bh = (float(v) for v in np.asarray(box)[:5])
-        return cls(max(0.0, (cx - bw / 2) * width), max(0.0, (cy - bh / 2) * height),
-                   min(float(width), (cx + bw / 2) * width),
-                   min(float(height), (cy + bh / 2) * height), int(c), width, height, source)
-
-    def grasp_box(self) -> tuple[float, ...]:
-        """The normalised grasp box (cls, cx, cy, w, h, 1.0) of the episode schema."""
-        w, h = self.width, self.height
-        return (float(self.cls), (self.x0 + self.x1) / 2 / w, (self.y0 + self.y1) / 2 / h,
-                (self.x1 - self.x0) / w, (self.y1 - self.y0) / h, 1.0)
-
-    def pixels(self) -> tuple[int, int, int, int]:
-        return (round(self.x0), round(self.y0), round(self.x1), round(self.y1))
-
-    def to_json(self) -> dict[str, object]:
-        return {"box_px": [round(v, 2) for v in (self.x0, self.y0, self.x1, self.y1)],
-                "class": self.cls, "image_size": [self.width, self.height],
-                "source": self.source,
-                "grasp_box": [round(v, 5) for v in self.grasp_box()]}
+# The prompt type itself lives in the library: evaluation draws prompts the same way.
+from robograsp.prompt import MIN_BOX_PX, PromptBox, PromptError  # noqa: F401
 
 
 def box_at(boxes: np.ndarray, u: float, v: float, width: int, height: int) -> np.ndarray | None:

@@ -141,6 +141,12 @@ def test_eval_cli_reports_tsr_gsr_per_target_and_writes_videos(
     assert {"tsr", "gsr", "per_target", "rollouts"} <= set(report)
     assert report["box_source"] == "prompt"  # PickGoods: RoboGrasp gets the prompt box
     assert len(report["per_target"]) == 2  # two rollouts, targets round-robin
+    # The prompt is drawn as an operator drags one: around its target, not the true box.
+    task = get_task("pick_goods")
+    for rollout in report["rollouts"]:
+        prompt = rollout["prompt"]
+        assert prompt[0] == task.class_names.index(rollout["target"]) and prompt[5] == 1.0
+    assert report["rollouts"][0]["prompt"] != report["rollouts"][1]["prompt"]
     for target in report["per_target"].values():
         assert {"tsr", "gsr", "attempts", "mean_time_s"} <= set(target)
         assert 0.0 <= target["tsr"] <= 100.0

@@ -134,6 +134,37 @@ def test_policy_act_is_repeatable_after_reset(pick_big_episodes: Path, tmp_path:
     assert fewer.config.num_inference_steps == 2 and fewer.act(obs).shape == first.shape
 
 
+def test_bf16_channels_last_learns_as_fp32_does(pick_big_episodes: Path,
+                                                 tmp_path: Path) -> None:
+    """The `cpu` reproduction trains with bf16 autocast and NHWC convolutions: the loss
+    must fall as it does in fp32 on the same data and seed, the checkpoint must stay float32
+    and load into the fp32 Policy, and the run must be repeatable."""
+    cfg, tcfg = _quick(steps=60, log_every=20, checkpoint_every=60)
+    fp32 = train_policy([pick_big_episodes], cfg, tcfg, tmp_path / "fp32", progress=False)
+    fast_cfg = replace(tcfg, precision="bf16", channels_last=True)
+    fast = train_policy([pick_big_episodes], cfg, fast_cfg, tmp_path / "bf16", progress=False)
+    again = train_policy([pick_big_episodes], cfg, fast_cfg, tmp_path / "bf16b",
+                         progress=False)
+    l32 = [m["loss"] for m in read_metrics(fp32.run_dir)]
+    l16 = [m["loss"] for m in read_metrics(fast.run_dir)]
+    assert l16[-1] < 0.7 * l16[0], l16
+    assert abs(l16[-1] - l32[-1]) < 0.1 * l32[-1], (l16, l32)  # measured: 0.3083 vs 0.3082
+    assert [m["loss"] for m in read_metrics(again.run_dir)] == l16
+    state = checkpoint.load(fast.checkpoint)
+    assert all(v.dtype == torch.float32 for v in state["ema"]["model"].values()
+               if v.is_floating_point())
+    assert state["train_config"]["precision"] == "bf16"
+    policy = Policy.load(fast.checkpoint)
+    with EpisodeReader(sorted(pick_big_episodes.glob("*.hdf5"))[0]) as ep:
+        chunk = policy.act(PolicyObservation({c: ep.image(c, 0) for c in ep.camera_names},
+                                             ep.array(schema.EE_POSE)[0],
+                                             float(ep.array(schema.GRIPPER)[0, 0]),
+                                             ep.array(schema.GRASP_BOX)[0]))
+    assert chunk.shape == (cfg.n_action_steps, 4) and np.isfinite(chunk).all()
+    with pytest.raises(ConfigError, match="precision"):
+        replace(tcfg, precision="fp8")
+
+
 def test_bad_inputs_give_clear_errors(pick_big_episodes: Path, tmp_path: Path) -> None:
     cfg, tcfg = _quick(steps=2)
     empty = tmp_path / "empty"
