@@ -7,24 +7,17 @@ one thread, which Playwright refuses).
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from tests.required import missing
+
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
                  "--enable-unsafe-swiftshader", "--disable-background-networking"]
-
-
-def missing(reason: str) -> None:
-    """Skip on a developer machine; fail in CI (.ci/run sets ROBOGRASP_REQUIRE_BROWSER=1),
-    where a silently skipped browser test would hide a broken dashboard."""
-    if os.environ.get("ROBOGRASP_REQUIRE_BROWSER") == "1":
-        pytest.fail(reason)
-    pytest.skip(reason)
 
 
 @pytest.fixture(scope="session")

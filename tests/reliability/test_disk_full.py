@@ -13,19 +13,20 @@ import pytest
 from robograsp.data import schema
 from robograsp.data.check import check_dataset
 from tests.reliability.apps import AppProcess
+from tests.required import missing
 
 DISK = "400k"  # the tmpfs; the first episode is ~60 KB, the second fills the rest
 
 
 @pytest.fixture
 def small_disk(tmp_path: Path) -> Iterator[Path]:
-    """A 400 KiB tmpfs (needs root / CAP_SYS_ADMIN; skipped elsewhere)."""
+    """A 400 KiB tmpfs (needs root / CAP_SYS_ADMIN: skipped without, a failure in CI)."""
     mount = tmp_path / "disk"
     mount.mkdir()
     done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={DISK}", "tmpfs", str(mount)],
                           capture_output=True, text=True)
     if done.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+        missing(f"cannot mount a tmpfs here: {done.stderr.strip()}")
     try:
         yield mount
     finally:
