@@ -24,6 +24,7 @@ CSV_COLUMNS = ("Task", "Target", "Demos", "Positions", "Grasp strategy", "Model"
                "GSR", "Attempts", "Attempts per rollout", "Wrong-object lifts",
                "Box rate", "Train seeds", "Paper TSR", "Paper GSR")
 TASK_LABEL = {"pick_big": "PickBig", "pick_cup": "PickCup", "pick_goods": "PickGoods",
+              "pick_big_confusers": "PickBig-confusers",
               "pick_goods_shuffled": "PickGoods-shuffled"}
 _COUNTS = ("episodes", "successes", "attempts", "grasp_successes", "wrong_object_lifts")
 

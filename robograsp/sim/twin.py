@@ -19,7 +19,7 @@ from robograsp.sim.gl_compat import before_first_gl_context
 from robograsp.sim.robot_spec import RobotSpec
 from robograsp.sim.scene import FRONT_CAMERA, WRIST_CAMERA, SceneConfig, build_scene
 from robograsp.tasks.grasp_box import box_from_points, intrinsics_from_fovy
-from robograsp.tasks.spec import Placement, TaskSpec
+from robograsp.tasks.spec import Appearance, Placement, TaskSpec
 
 
 class Twin:
@@ -52,11 +52,19 @@ class Twin:
         self.cameras = tuple(c for c in (FRONT_CAMERA, WRIST_CAMERA)
                              if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, c) >= 0)
         self._renderer: mujoco.Renderer | None = None
+        # The looks as built, restored at every reset before an episode's appearance.
+        self._light0 = m.light_diffuse.copy()
+        self._rgba0 = m.geom_rgba.copy()
+        self._table = m.geom("table").id
+        self._obj_geoms = {n: np.flatnonzero(m.geom_bodyid == self._obj_body[n])
+                           for n in self.objects}
         self.reset(placement)
 
     # --- lifecycle -------------------------------------------------------------------
     def reset(self, placement: Placement, q_arm: FloatArray | None = None) -> None:
-        """Put the arm at `q_arm` (default: home), open the gripper, place the objects."""
+        """Put the arm at `q_arm` (default: home), open the gripper, place the objects, and
+        give the scene the placement's appearance (or the built one)."""
+        self._apply_appearance(placement.appearance)
         mujoco.mj_resetData(self.model, self.data)
         q = np.asarray(self.robot.home_qpos if q_arm is None else q_arm, dtype=np.float64)
         self.data.qpos[self._arm_qadr] = q
@@ -69,6 +77,18 @@ class Twin:
         mujoco.mj_forward(self.model, self.data)
         self.step(0.2)  # let objects settle onto the table before anything is recorded
         self.data.time = 0.0
+
+    def _apply_appearance(self, looks: Appearance | None) -> None:
+        m = self.model
+        m.light_diffuse[:] = self._light0
+        m.geom_rgba[:] = self._rgba0
+        if looks is None:
+            return
+        m.light_diffuse[:] = np.clip(self._light0 * looks.light, 0.0, 1.0)
+        m.geom_rgba[self._table, :3] = looks.table
+        for name, tint in looks.tints.items():
+            ids = self._obj_geoms[name]
+            m.geom_rgba[ids, :3] = np.clip(self._rgba0[ids, :3] * np.asarray(tint), 0.0, 1.0)
 
     def view(self) -> "Twin":
         """A copy sharing the model, with its own MjData and renderer.

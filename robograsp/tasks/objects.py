@@ -93,6 +93,17 @@ def block(name: str, side: float, rgba: tuple[float, ...]) -> ObjectSpec:
     )
 
 
+def cylinder(name: str, radius: float, height: float, rgba: tuple[float, ...]) -> ObjectSpec:
+    """A solid cylinder standing on its end, grasped across its diameter."""
+    h = height / 2
+    return ObjectSpec(
+        name=name, strategy="diameter",
+        region=GraspRegion((0.0, 0.0, h), (radius, radius, h)),
+        grasp_width=2 * radius, height=height, mass=0.1,
+        parts=((CYLINDER, (radius, h), (0.0, 0.0, h), rgba),),
+    )
+
+
 def goods_box(name: str, size_xyz: tuple[float, float, float], rgba: tuple[float, ...],
               mass: float) -> ObjectSpec:
     """A retail pack (rectangular) grasped across its width (y)."""

@@ -34,12 +34,25 @@ _HELD_OUT_TRIES = 1000
 
 
 @dataclass(frozen=True)
+class Appearance:
+    """How one episode's scene looks, for tasks that randomise it (`TaskSpec.appearance`):
+    light: factor on every light's brightness; table: the table's RGB; tints: object ->
+    RGB factors on its colour. Drawn with the placement, from the same generator."""
+
+    light: float
+    table: tuple[float, float, float]
+    tints: dict[str, tuple[float, float, float]]
+
+
+@dataclass(frozen=True)
 class Placement:
-    """Where each present object starts: name -> (x, y) [m] in the base frame, on the table."""
+    """Where each present object starts: name -> (x, y) [m] in the base frame, on the table;
+    and, for tasks that randomise it, how the scene looks."""
 
     index: int
     positions: dict[str, tuple[float, float]]
     split: str = "seen"  # "seen": a paper layout + jitter; "held-out": see held_out()
+    appearance: Appearance | None = None
 
 
 @dataclass(frozen=True)
@@ -73,6 +86,9 @@ class TaskSpec:
 
     jitter: half-width [m] of the uniform noise added to every placement position.
     prompted: the target is given by a prompt (its grasp box), not implied by the scene.
+    appearance: randomise lighting, table colour and object tints per episode (a range of
+        +-appearance around the defaults: 0.4 = lights at 60-140 %); 0 keeps the scene
+        as built.
     """
 
     name: str
@@ -80,6 +96,7 @@ class TaskSpec:
     targets: tuple[TargetSpec, ...]
     jitter: float = 0.01
     prompted: bool = False
+    appearance: float = 0.0
 
     @property
     def class_names(self) -> tuple[str, ...]:
@@ -119,7 +136,19 @@ class TaskSpec:
         for obj, (x, y) in zip(spec.present, spec.layouts[index]):
             dx, dy = rng.uniform(-self.jitter, self.jitter, size=2)
             positions[obj] = (x + float(dx), y + float(dy))
-        return Placement(index=index, positions=positions)
+        return Placement(index=index, positions=positions,
+                         appearance=self._appearance(spec, rng))
+
+    def _appearance(self, spec: TargetSpec, rng: np.random.Generator) -> Appearance | None:
+        """Drawn after the positions, so tasks without it keep their draws unchanged."""
+        a = self.appearance
+        if a <= 0:
+            return None
+        grey = rng.uniform(0.25, 0.6)
+        table = tuple(float(np.clip(grey * f, 0, 1)) for f in rng.uniform(0.85, 1.15, 3))
+        return Appearance(light=float(rng.uniform(1 - a, 1 + a)), table=table,  # type: ignore[arg-type]
+                          tints={o: tuple(float(v) for v in rng.uniform(1 - a / 2, 1 + a / 2, 3))
+                                 for o in spec.present})
 
     def demo_positions(self, obj: str) -> np.ndarray:
         """(n, 2): every layout position object `obj` has in any target of the task."""
@@ -154,4 +183,5 @@ class TaskSpec:
         for obj, (x, y) in zip(spec.present, centres):
             dx, dy = rng.uniform(-self.jitter, self.jitter, size=2)
             positions[obj] = (float(x + dx), float(y + dy))
-        return Placement(index=index, positions=positions, split="held-out")
+        return Placement(index=index, positions=positions, split="held-out",
+                         appearance=self._appearance(spec, rng))

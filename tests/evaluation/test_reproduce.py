@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from robograsp.evaluation.reproduce_plan import PRESETS, demos_for, eval_episodes_for
+from robograsp.evaluation.reproduce_plan import (PRESETS, TASKS, demos_for, eval_episodes_for,
+                                                 uses_detector)
 from robograsp.tasks.registry import get_task
 
 REPO = Path(__file__).resolve().parents[2]
@@ -49,7 +50,10 @@ def test_demo_counts_follow_the_papers_proportions() -> None:
 @pytest.mark.slow
 def test_quick_reproduction_end_to_end_and_resume(tmp_path: Path) -> None:
     out = tmp_path / "repro"
-    tasks = ("--tasks", "pick_big", "pick_goods")
+    # PickBig only: the detector path. The prompted path (no detector, the drawn prompt
+    # box) is the same `robograsp eval` that tests/evaluation/test_eval.py runs on
+    # PickGoods; `uses_detector` decides which a task takes (checked below).
+    tasks = ("--tasks", "pick_big")
     first = _reproduce(out, *tasks)
     assert first.returncode == 0, first.stderr[-3000:]
     with open(out / "results.csv") as f:
@@ -64,9 +68,9 @@ def test_quick_reproduction_end_to_end_and_resume(tmp_path: Path) -> None:
         assert float(r["TSR CI95 low"]) <= float(r["TSR"]) <= float(r["TSR CI95 high"])
         assert (r["p vs DP"] == "") == (r["Model"] == "DP")
         assert r["Model"] == "DP" or 0.0 <= float(r["p vs DP"]) <= 1.0
-    # PickBig's one target + PickGoods' four, each for DP and RoboGrasp, on both splits;
-    # each row pools the quick preset's 2 training seeds (1 rollout per seed).
-    assert len(rows) == 20
+    # PickBig's one target for DP and RoboGrasp, on both splits; each row pools the quick
+    # preset's 2 training seeds (1 rollout per seed).
+    assert len(rows) == 4
     assert {r["Model"] for r in rows} == {"DP", "RoboGrasp"}
     assert {r["Placements"] for r in rows} == {"seen", "held-out"}
     assert {r["Train seeds"] for r in rows} == {"2"} and {r["Rollouts"] for r in rows} == {"2"}
@@ -82,13 +86,13 @@ def test_quick_reproduction_end_to_end_and_resume(tmp_path: Path) -> None:
     md = (out / "results.md").read_text()
     assert "| PickBig | big_block |" in md and "Wall-clock" in md
     assert "## Pooled over targets" in md and "| PickBig | held-out |" in md
-    # The detector ran and labelled PickBig's frames; PickGoods uses the prompt box.
+    # The detector ran and labelled PickBig's frames; the prompted tasks need none.
     assert (out / "stages" / "detector__pick_big.json").exists()
-    assert not (out / "stages" / "detector__pick_goods.json").exists()
+    assert [t for t in TASKS if not uses_detector(t)] == ["pick_goods", "pick_goods_shuffled"]
     rg = json.loads((out / "eval" / "pick_big" / "robograsp_seed0_held-out.json").read_text())
     assert rg["box_source"] == "detector" and rg["placements"] == "held-out"
-    goods = json.loads((out / "eval" / "pick_goods" / "robograsp_seed1_seen.json").read_text())
-    assert goods["box_source"] == "prompt" and goods["seed"] == 1001
+    dp = json.loads((out / "eval" / "pick_big" / "dp_seed1_seen.json").read_text())
+    assert dp["box_source"] == "none" and dp["seed"] == 1001
     # DP and RoboGrasp of one seed met the same placements; the two seeds different ones.
     def placements(model: str, seed: int) -> list:
         path = out / "eval" / "pick_big" / f"{model}_seed{seed}_held-out.json"
@@ -97,11 +101,11 @@ def test_quick_reproduction_end_to_end_and_resume(tmp_path: Path) -> None:
 
     # Resume: with one evaluation lost, only that evaluation runs again.
     records = {p.name: p.read_text() for p in (out / "stages").glob("*.json")}
-    (out / "eval" / "pick_goods" / "dp_seed0_held-out.json").unlink()
+    (out / "eval" / "pick_big" / "dp_seed0_held-out.json").unlink()
     second = _reproduce(out, *tasks)
     assert second.returncode == 0, second.stderr[-3000:]
     started = [ln for ln in second.stderr.splitlines() if ln.endswith("...")]
-    assert started == ["[reproduce] eval/pick_goods/dp/seed0/held-out ..."]
+    assert started == ["[reproduce] eval/pick_big/dp/seed0/held-out ..."]
     for name, text in records.items():
-        if name != "eval__pick_goods__dp__seed0__held-out.json":
+        if name != "eval__pick_big__dp__seed0__held-out.json":
             assert (out / "stages" / name).read_text() == text
