@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml Makefile
 	# so remove the GUI build and reinstall the headless files last.
 	$(PY) -m pip uninstall -y -q opencv-python || true
 	$(PY) -m pip install -q --force-reinstall --no-deps opencv-python-headless
-	$(PY) -c "import cv2, mujoco, mink, h5py, torch, viser, zenoh, pyrealsense2, ultralytics, aiohttp"
+	$(PY) -c "import cv2, mujoco, mink, h5py, torch, viser, zenoh, pyrealsense2, ultralytics, aiohttp, av, pyarrow"
 	touch $(STAMP)
 
 # The WebXR emulator (IWER) for the headset-page browser tests; skipped without npm.

@@ -75,6 +75,39 @@ def _cmd_dataset_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_dataset_export(args: argparse.Namespace) -> int:
+    from robograsp.data.export import (
+        LeRobotExportConfig,
+        RobomimicExportConfig,
+        export_lerobot,
+        export_robomimic,
+    )
+    from robograsp.errors import ConfigError, EpisodeError
+
+    show = sys.stderr.isatty()
+    try:
+        if args.format == "lerobot":
+            result = export_lerobot(LeRobotExportConfig(
+                root=args.dir, out=args.out, repo_id=args.repo_id, codec=args.codec or "h264",
+                fps=args.fps), progress=show)
+        else:
+            for opt in ("repo_id", "codec"):
+                if getattr(args, opt) is not None:
+                    raise ConfigError(f"--{opt.replace('_', '-')} applies to --format lerobot "
+                                      "only")
+            result = export_robomimic(RobomimicExportConfig(root=args.dir, out=args.out,
+                                                            fps=args.fps), progress=show)
+    except EpisodeError as exc:  # a bad or inconsistent input file: named, exit 1
+        print(f"robograsp: error: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(result.to_json()))
+    else:
+        print(f"exported {result.episodes} episodes ({result.frames} frames, "
+              f"{len(result.tasks)} tasks) as {result.format} to {result.out}")
+    return 0
+
+
 def _cmd_detector_export(args: argparse.Namespace) -> int:
     from robograsp.detection.export import ExportConfig, export_yolo_dataset
 
@@ -197,6 +230,20 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("dir", type=Path)
     i.add_argument("--json", action="store_true")
     i.set_defaults(handler=_cmd_dataset_info)
+    x = dsub.add_parser("export", help="episodes -> a LeRobot v3 dataset or a robomimic file "
+                                       "(docs/datasets.md; YOLO: `detector export`)")
+    x.add_argument("dir", type=Path)
+    x.add_argument("--format", required=True, choices=["lerobot", "robomimic"])
+    x.add_argument("--out", type=Path, required=True,
+                   help="lerobot: a new folder; robomimic: a new .hdf5 file")
+    x.add_argument("--repo-id", default=None,
+                   help="lerobot only: dataset name, owner/name (default robograsp/<out name>)")
+    x.add_argument("--codec", default=None, choices=["h264", "av1"],
+                   help="lerobot only: video codec (default h264, yuv420p)")
+    x.add_argument("--fps", type=float, default=None,
+                   help="exported rate [Hz], dividing the recorded one (default: recorded)")
+    x.add_argument("--json", action="store_true")
+    x.set_defaults(handler=_cmd_dataset_export)
     _add_detector(sub)
     add_node_commands(sub)
     add_policy_commands(sub)

@@ -28,8 +28,15 @@ import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from robograsp.data.export import fields, stats
-from robograsp.data.export.source import (EpisodeSummary, Plan, atomic_dir, frames,
-                                          load_steps, plan_export, refuse_existing)
+from robograsp.data.export.source import (
+    EpisodeSummary,
+    Plan,
+    atomic_dir,
+    frames,
+    load_steps,
+    plan_export,
+    refuse_existing,
+)
 from robograsp.data.export.video import CANONICAL, CODECS, VideoWriter, video_info
 from robograsp.data.reader import EpisodeReader
 from robograsp.errors import ConfigError
@@ -114,7 +121,7 @@ def _arrow_schema(feats: dict[str, dict[str, object]]) -> pa.Schema:
 
 
 def _fixed(values: np.ndarray, dtype: pa.DataType) -> pa.Array:
-    n, d = values.shape
+    d = values.shape[1]
     flat = pa.array(np.ascontiguousarray(values).reshape(-1), type=dtype)
     return pa.FixedSizeListArray.from_arrays(flat, d)
 
@@ -123,7 +130,7 @@ def _tasks_table(tasks: dict[str, int]) -> pa.Table:
     """meta/tasks.parquet as pandas writes LeRobot's DataFrame (task string as the index)."""
     names = list(tasks)
     table = pa.table({"task_index": pa.array([tasks[t] for t in names], pa.int64()),
-                      "__index_level_0__": pa.array(names, pa.string())})
+                      "__index_level_0__": pa.array(names, pa.large_string())})
     pandas_meta = {
         "index_columns": ["__index_level_0__"],
         "column_indexes": [{"name": None, "field_name": None, "pandas_type": "unicode",

@@ -110,7 +110,7 @@ def plan_export(root: Path, fps: float | None = None) -> Plan:
     if not math.isclose(out_fps, round(out_fps), rel_tol=1e-9):
         raise ConfigError(f"the exported rate {out_fps:g} Hz is not a whole number of Hz "
                           "(LeRobot stores fps as an int); pass --fps")
-    return Plan(episodes=tuple(summaries), fps=int(round(out_fps)), stride=stride,
+    return Plan(episodes=tuple(summaries), fps=round(out_fps), stride=stride,
                 action_layout=first.action_layout, cameras=first.cameras,
                 has_prompt=any(s.prompt_box is not None for s in summaries))
 

@@ -35,10 +35,12 @@ def downsample(img_chw: np.ndarray, target: int = 150, threshold: int = 300) -> 
 
 def vector_stats(values: np.ndarray) -> dict[str, np.ndarray]:
     """Stats over rows of (N,) or (N, D) values; scalars keep shape (1,)."""
-    x = np.asarray(values, dtype=np.float64)
-    if x.ndim == 1:
-        x = x[:, None]
-    out = {"min": x.min(axis=0), "max": x.max(axis=0), "mean": x.mean(axis=0),
+    raw = np.asarray(values)
+    if raw.ndim == 1:
+        raw = raw[:, None]
+    x = raw.astype(np.float64)
+    # min / max keep an integer feature's dtype (LeRobot writes them as int64 lists)
+    out = {"min": raw.min(axis=0), "max": raw.max(axis=0), "mean": x.mean(axis=0),
            "std": x.std(axis=0), "count": np.array([len(x)])}
     for q in QUANTILES:
         out[quantile_key(q)] = np.quantile(x, q, axis=0)

@@ -41,7 +41,8 @@ class VideoWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.width, self.height, self.fps = width, height, fps
         self.frames = 0
-        self._container = av.open(str(self.path), "w")
+        # faststart: the index (moov) goes first, so a browser can start playing at once
+        self._container = av.open(str(self.path), "w", options={"movflags": "faststart"})
         try:
             self._stream = self._container.add_stream(
                 CODECS[codec], rate=fps, options=codec_options(codec, gop, crf))
@@ -72,7 +73,7 @@ class VideoWriter:
             self._container.close()
             self._container = None
 
-    def __enter__(self) -> VideoWriter:
+    def __enter__(self) -> VideoWriter:  # noqa: PYI034  (3.10 has no typing.Self)
         return self
 
     def __exit__(self, *exc: object) -> None:
