@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from benchmarks.common import BenchResult, Sizes, make_twin, stats_ms, table
-from robograsp.control.ee_controller import TOP_DOWN, EEController
+from robograsp.control.ee_controller import EEController
 from robograsp.control.ik import IKController
 from robograsp.geometry import Pose, rotation_angle
 from robograsp.sim.robot_spec import RobotSpec
@@ -26,7 +26,7 @@ def bench_ik(robot: RobotSpec, sizes: Sizes) -> BenchResult:
     center = np.array([0.48, 0.0, 0.20])
     radius = 0.10
     results: dict[str, object] = {"dt": dt, "center": center.tolist(), "radius": radius,
-                                  "orientation": TOP_DOWN.tolist(),
+                                  "orientation": robot.tool_down.tolist(),
                                   "scene": "pick_cup / grey_mug (mug below the circle)"}
     cases: list[dict[str, object]] = []
     results["cases"] = cases
@@ -37,7 +37,7 @@ def bench_ik(robot: RobotSpec, sizes: Sizes) -> BenchResult:
             def target_at(t: float, period: float = period) -> Pose:
                 a = 2 * np.pi * t / period
                 return Pose.make(center + radius * np.array([np.cos(a), np.sin(a), 0.0]),
-                                 TOP_DOWN)
+                                 robot.tool_down)
 
             twin.reset(get_task("pick_cup").placement("grey_mug", 0, np.random.default_rng(0)))
             controller = EEController(twin, ik)  # re-seeds the IK from the twin's arm

@@ -15,18 +15,19 @@ from robograsp.control.ik import IKController
 from robograsp.geometry import FloatArray, Pose
 from robograsp.sim.twin import Twin
 
-TOP_DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # tool z down, closing along base y
-
 
 class EEController:
     """Drives a twin's tool to held targets through the shared IK controller."""
 
     def __init__(self, twin: Twin, ik: IKController, ik_hz: float = 100.0,
-                 orientation: FloatArray = TOP_DOWN) -> None:
+                 orientation: FloatArray | None = None) -> None:
+        """orientation: the tool's target (wxyz); default the robot's top-down grasp
+        (`RobotSpec.tool_down`: approach straight down, fingers closing along base y)."""
         self.twin = twin
         self.ik = ik
         self.ik_dt = 1.0 / ik_hz
-        self.orientation = np.asarray(orientation, dtype=np.float64)
+        self.orientation = np.asarray(twin.robot.tool_down if orientation is None
+                                      else orientation, dtype=np.float64)
         self.ik.reset(twin.arm_qpos())
 
     def run(self, position: FloatArray, gripper: float, duration: float,

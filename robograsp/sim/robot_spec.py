@@ -13,11 +13,27 @@ from pathlib import Path
 from typing import Any
 
 import mujoco
+import numpy as np
 import yaml
 
 from robograsp.errors import RobotSpecError, unknown_choice
 
 BUILTIN_SPECS = {"rg6": "rg6.yaml"}
+
+# Tool-site axes a spec may name (the site's own frame in the MJCF).
+AXES = {"x": (1, 0, 0), "+x": (1, 0, 0), "-x": (-1, 0, 0), "y": (0, 1, 0),
+        "+y": (0, 1, 0), "-y": (0, -1, 0), "z": (0, 0, 1), "+z": (0, 0, 1),
+        "-z": (0, 0, -1)}
+# How far from straight down the tool may point at the home pose, and the closing axis
+# from the base's y axis, before the spec is refused [deg]: every grasp is planned
+# top-down with the fingers closing along base y.
+HOME_TOLERANCE_DEG = 10.0
+
+_KEYS = ("name", "mjcf", "arm_joints", "arm_actuators", "ee_site", "approach_axis",
+         "closing_axis", "gripper", "home_qpos", "velocity_limits", "wrist_camera")
+_GRIPPER_KEYS = ("actuators", "ctrl_open", "ctrl_closed", "joints", "joint_open",
+                 "joint_closed", "pads", "max_opening")
+_WRIST_KEYS = ("body", "pos", "xyaxes", "fovy")
 
 
 @dataclass(frozen=True)
@@ -79,8 +95,21 @@ class RobotSpec:
     velocity_limits: tuple[float, ...]
     wrist_camera: WristCameraMount | None
     source: Path | None = None
+    # The tool site's own axes: the one pointing from the wrist out through the fingertips
+    # (the approach direction), and the one the fingers close along. The defaults are the
+    # RG6 site's (-z out of the hand, closing along y); a model's own pinch site often
+    # approaches along +z.
+    approach_axis: str = "-z"
+    closing_axis: str = "y"
 
     def __post_init__(self) -> None:
+        for field_name in ("approach_axis", "closing_axis"):
+            if getattr(self, field_name) not in AXES:
+                raise RobotSpecError(f"{self._where()}: {field_name!r} must be one of "
+                                     f"{', '.join(AXES)}; got {getattr(self, field_name)!r}")
+        if abs(np.dot(AXES[self.approach_axis], AXES[self.closing_axis])) > 0:
+            raise RobotSpecError(f"{self._where()}: 'approach_axis' {self.approach_axis} and "
+                                 f"'closing_axis' {self.closing_axis} must be different axes")
         n = len(self.arm_joints)
         for field_name in ("arm_actuators", "home_qpos", "velocity_limits"):
             if len(getattr(self, field_name)) != n:
@@ -93,6 +122,53 @@ class RobotSpec:
 
     def _where(self) -> str:
         return str(self.source) if self.source else f"robot spec {self.name!r}"
+
+    @property
+    def tool_down(self) -> np.ndarray:
+        """The tool site's orientation (wxyz, base frame) for a top-down grasp: approach axis
+        along -z of the base, fingers closing along base y. Identity for the RG6."""
+        a = np.asarray(AXES[self.approach_axis], dtype=np.float64)
+        c = np.asarray(AXES[self.closing_axis], dtype=np.float64)
+        local = np.column_stack([a, c, np.cross(a, c)])
+        world = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0],
+                                 np.cross([0.0, 0.0, -1.0], [0.0, 1.0, 0.0])])
+        rot = world @ local.T  # site frame -> base frame
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, rot.reshape(9))
+        return quat
+
+    def check_home_points_down(self, model: mujoco.MjModel) -> None:
+        """Refuse a spec whose named axes do not point down / along base y at the home
+        pose: an arm whose tool site follows another convention would otherwise load and
+        then drive its tool upwards in every episode."""
+        data = mujoco.MjData(model)
+        for joint, q in zip(self.arm_joints, self.home_qpos):
+            data.qpos[model.jnt_qposadr[model.joint(joint).id]] = q
+        mujoco.mj_kinematics(model, data)
+        rot = data.site(self.ee_site).xmat.reshape(3, 3)
+        approach = rot @ np.asarray(AXES[self.approach_axis], dtype=np.float64)
+        closing = rot @ np.asarray(AXES[self.closing_axis], dtype=np.float64)
+        off_down = np.degrees(np.arccos(np.clip(-approach[2], -1.0, 1.0)))
+        off_y = np.degrees(np.arccos(np.clip(abs(closing[1]), 0.0, 1.0)))
+        if off_down > HOME_TOLERANCE_DEG:
+            down = [name for name, v in AXES.items() if len(name) == 2
+                    and (rot @ np.asarray(v, dtype=np.float64))[2] < -0.9]
+            raise RobotSpecError(
+                f"{self._where()}: at home_qpos the tool's approach axis "
+                f"({self.approach_axis} of site {self.ee_site!r}) points "
+                f"{off_down:.0f} deg away from straight down (at most "
+                f"{HOME_TOLERANCE_DEG:.0f}); "
+                + (f"set 'approach_axis' to {down[0]}, the site axis that points down there"
+                   if down else "no axis of the site points down there: fix home_qpos"))
+        if off_y > HOME_TOLERANCE_DEG:
+            along = [name for name, v in AXES.items() if len(name) == 2
+                     and abs((rot @ np.asarray(v, dtype=np.float64))[1]) > 0.9]
+            raise RobotSpecError(
+                f"{self._where()}: at home_qpos the fingers close along "
+                f"{self.closing_axis} of site {self.ee_site!r}, {off_y:.0f} deg away from "
+                "the base's y axis; "
+                + (f"set 'closing_axis' to {along[0]}, the site axis along base y there"
+                   if along else "no axis of the site lies along base y: fix home_qpos"))
 
     def validate_against(self, model: mujoco.MjModel) -> None:
         """Check that every name in the spec exists in a compiled model."""
@@ -144,11 +220,24 @@ def _floats(value: Any, n: int | None, field_name: str, where: str) -> tuple[flo
     return out
 
 
+def _known_keys(data: Any, valid: tuple[str, ...], where: str, prefix: str = "") -> None:
+    """A misspelt or unsupported key is an error naming the valid ones, never ignored."""
+    if not isinstance(data, dict):
+        return
+    unknown = [k for k in data if k not in valid]
+    if unknown:
+        raise RobotSpecError(f"{where}: unknown field(s) {', '.join(prefix + str(k) for k in unknown)}; "
+                             f"valid: {', '.join(prefix + k for k in valid)}")
+
+
 def parse_robot_spec(data: dict[str, Any], source: Path) -> RobotSpec:
     """Build a RobotSpec from parsed YAML; relative paths resolve against `source`'s folder."""
     where = str(source)
     if not isinstance(data, dict):
         raise RobotSpecError(f"{where}: expected a mapping at the top level")
+    _known_keys(data, _KEYS, where)
+    _known_keys(data.get("gripper"), _GRIPPER_KEYS, where, "gripper.")
+    _known_keys(data.get("wrist_camera"), _WRIST_KEYS, where, "wrist_camera.")
     g = _require(data, "gripper", where)
     pads = tuple(str(p) for p in _require(g, "pads", where, "gripper."))
     if len(pads) != 2:
@@ -188,6 +277,8 @@ def parse_robot_spec(data: dict[str, Any], source: Path) -> RobotSpec:
         ),
         wrist_camera=wrist,
         source=source,
+        approach_axis=str(data.get("approach_axis", "-z")),
+        closing_axis=str(data.get("closing_axis", "y")),
     )
 
 
@@ -213,4 +304,5 @@ def load_robot_spec(name_or_path: str | Path) -> RobotSpec:
     except ValueError as exc:
         raise RobotSpecError(f"{path}: MJCF {spec.mjcf} does not compile: {exc}") from exc
     spec.validate_against(model)
+    spec.check_home_points_down(model)
     return spec

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robograsp.control.ee_controller import TOP_DOWN
 from robograsp.control.ik import IKController
 from robograsp.errors import ConfigError, RoboGraspError
 from robograsp.geometry import FloatArray, Pose
@@ -113,7 +112,9 @@ class ControlLoop:
         self.clutch = Clutch(self.config.motion_scale, self.config.follow_rotation)
         state = robot.read_state()
         ik.reset(state.q)
-        start = Pose.make(state.ee_pose.pos, TOP_DOWN)
+        # Every target keeps the wrist top-down in this arm's own tool-site frame.
+        self._down = robot.spec.tool_down
+        start = Pose.make(state.ee_pose.pos, self._down)
         self.safety = SafetyFilter(safety, start)
         self.gripper = 0.0
         self.source = "none"
@@ -140,14 +141,14 @@ class ControlLoop:
     # --- inputs from the dashboard ------------------------------------------------------
     def set_gizmo_target(self, position: FloatArray) -> None:
         with self._lock:
-            self._gizmo_target = Pose.make(position, TOP_DOWN)
+            self._gizmo_target = Pose.make(position, self._down)
 
     def jog(self, delta: FloatArray) -> None:
         """Move the target by `delta` (3,) [m, base frame] from where it is now."""
         with self._lock:
             base = self._gizmo_target.pos if self._gizmo_target is not None else (
                 self.safety.commanded.pos)
-            self._gizmo_target = Pose.make(base + np.asarray(delta, dtype=np.float64), TOP_DOWN)
+            self._gizmo_target = Pose.make(base + np.asarray(delta, dtype=np.float64), self._down)
 
     def nudge_gripper(self, delta: float) -> None:
         with self._lock:
@@ -199,7 +200,7 @@ class ControlLoop:
     def _resync_locked(self) -> None:
         state = self.robot.read_state()
         self.ik.reset(state.q)
-        self.safety.reset(Pose.make(state.ee_pose.pos, TOP_DOWN))
+        self.safety.reset(Pose.make(state.ee_pose.pos, self._down))
         self.clutch.release()
         self._gizmo_target = None
         self._gizmo_gripper = None
@@ -292,7 +293,7 @@ class ControlLoop:
             elif (plan is not None and plan.pos is not None
                   and plan.generation != self._taken_over):
                 # Like the gizmo, a plan: fed on the way so only glitches count as jumps.
-                desired = self._gizmo_step_towards(Pose.make(plan.pos, TOP_DOWN))
+                desired = self._gizmo_step_towards(Pose.make(plan.pos, self._down))
                 gripper, source = plan.gripper, "policy"
                 age = max(0.0, now - plan.stamp - plan.period)  # held past its period: stale
                 self._gizmo_gripper = None  # a take-over keeps the policy's gripper
@@ -334,7 +335,7 @@ class ControlLoop:
         dist = float(np.linalg.norm(delta))
         if dist <= limit:
             return target
-        return Pose.make(self.safety.commanded.pos + delta * (limit / dist), TOP_DOWN)
+        return Pose.make(self.safety.commanded.pos + delta * (limit / dist), self._down)
 
     def status(self) -> LoopStatus:
         # Copies under the lock, statistics after: the tick waits on this lock, and a

@@ -30,7 +30,6 @@ from typing import Any
 
 import numpy as np
 
-from robograsp.control.ee_controller import TOP_DOWN
 from robograsp.errors import ConfigError, RoboGraspError
 from robograsp.geometry import FloatArray, Pose
 from teleop_app.control import shared
@@ -79,7 +78,7 @@ class LoopProcess:
         self._link: threading.Thread | None = None
         self._running = threading.Event()
         # `commanded` until the loop reports (it starts from the tool, wrist top-down)
-        self._initial = Pose.make(robot.read_state().ee_pose.pos, TOP_DOWN)
+        self._initial = Pose.make(robot.read_state().ee_pose.pos, robot.spec.tool_down)
         self.scheduling = "not started"
         self.pid: int | None = None
         self.failure: str | None = None  # why the process is gone, once it is

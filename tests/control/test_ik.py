@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from robograsp.control.ee_controller import TOP_DOWN, EEController
+from robograsp.control.ee_controller import EEController
 from robograsp.control.ik import IKController
 from robograsp.errors import ConfigError
 from robograsp.geometry import Pose
@@ -23,6 +23,9 @@ from robograsp.tasks.registry import get_task
 
 ARM_B_YAML = Path(__file__).resolve().parents[1] / "assets" / "arm_b" / "arm_b.yaml"
 ROBOTS = {"rg6": "rg6", "arm_b": str(ARM_B_YAML)}
+# Both arms' tool sites use the RG6 convention (approach -z, closing y): top-down is the
+# identity; tests/sim/test_robot_spec.py covers a site of another convention.
+TOP_DOWN = np.array([1.0, 0.0, 0.0, 0.0])
 
 WORKSPACE_LO = np.array([0.35, -0.2, 0.02])
 WORKSPACE_HI = np.array([0.65, 0.2, 0.35])
