@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robograsp.box_sources import resolve
 from robograsp.control.ee_controller import EEController
 from robograsp.control.ik import IKController
 from robograsp.data.schema import NO_BOX
@@ -31,7 +32,6 @@ from robograsp.sim.twin import Twin
 from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
 from robograsp.tasks.spec import LIFT_HEIGHT
 
-BOX_SOURCES = ("detector", "prompt", "gt", "none")
 PROMPT_STREAM = 0x960B  # the operator's drawing has its own stream, apart from the policy's
 
 
@@ -51,13 +51,11 @@ class RolloutResult:
 
 
 def box_source_for(policy: Policy, twin: Twin, detector: GraspDetector | None) -> str:
-    """Where a rollout's grasp box comes from: the prompt for prompted tasks, else the
-    live detector; the simulator's ground truth only when no detector is given."""
-    if not policy.config.use_grasp_box:
-        return "none"
-    if twin.task.prompted:
-        return "prompt"
-    return "detector" if detector is not None else "gt"
+    """Where a rollout's grasp box comes from (`box_sources.resolve`): a prompted task is
+    always prompted (the rollout draws one), else the live detector; the simulator's
+    ground truth only when no detector is given."""
+    return resolve(policy.config.use_grasp_box, twin.task.prompted, detector is not None,
+                   ground_truth=True)
 
 
 def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,

@@ -9,11 +9,12 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+from robograsp.box_sources import TRAINING
 from robograsp.errors import ConfigError, unknown_choice
 
 POLICY_TYPES = ("dp", "robograsp")
 BACKBONES = ("small", "resnet18", "resnet34")
-BOX_SOURCES = ("pred", "gt", "auto")
+BOX_SOURCES = TRAINING  # robograsp/box_sources.py
 PRESETS = ("quick", "cpu", "paper")
 PRECISIONS = ("fp32", "bf16")
 

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from robograsp.box_sources import CHOICES, resolve
 from robograsp.data.schema import NO_BOX
 from robograsp.errors import ConfigError, RoboGraspError
 from robograsp.geometry import FloatArray
@@ -45,7 +46,7 @@ if TYPE_CHECKING:
     from robograsp.detection.detector import GraspDetector
     from teleop_app.app import TeleopApp
 
-BOX_SOURCES = ("auto", "detector", "prompt", "gt", "none")
+BOX_SOURCES = CHOICES  # robograsp/box_sources.py
 STATES = ("idle", "loading", "policy", "operator", "stopped", "error")
 ACTIVE = ("loading", "policy", "operator")
 SNAPSHOT_MAX_AGE = 1.0  # [s] of rig time: an older snapshot is not observed
@@ -309,11 +310,9 @@ class PolicyRunner:
                 raise PolicyRunError("box source 'prompt': draw a prompt box on the front "
                                      "feed first")
             return config.box
-        if self.app.prompt is not None:
-            return "prompt"
-        if detector is not None or self.app.live is not None:
-            return "detector"
-        return "gt" if self.app.robot.kind == "sim" else "none"
+        return resolve(True, self.app.prompt is not None,
+                       detector is not None or self.app.live is not None,
+                       ground_truth=self.app.robot.kind == "sim")
 
     def _observation(self, policy: Policy, snapshot: Observation,
                      detector: GraspDetector | None) -> PolicyObservation:
