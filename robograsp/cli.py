@@ -108,6 +108,24 @@ def _cmd_dataset_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_dataset_import(args: argparse.Namespace) -> int:
+    from robograsp.data.export.lerobot_import import LeRobotImportConfig, import_lerobot
+    from robograsp.errors import EpisodeError
+
+    try:
+        result = import_lerobot(LeRobotImportConfig(src=args.src, out=args.out),
+                                progress=sys.stderr.isatty())
+    except EpisodeError as exc:  # a bad source dataset or a required feature missing: exit 1
+        print(f"robograsp: error: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(result.to_json()))
+    else:
+        print(f"imported {result.episodes} episodes ({result.frames} frames, "
+              f"{len(result.tasks)} tasks) from {result.format} to {result.out}")
+    return 0
+
+
 def _cmd_detector_export(args: argparse.Namespace) -> int:
     from robograsp.detection.export import ExportConfig, export_yolo_dataset
 
@@ -244,6 +262,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="exported rate [Hz], dividing the recorded one (default: recorded)")
     x.add_argument("--json", action="store_true")
     x.set_defaults(handler=_cmd_dataset_export)
+    im = dsub.add_parser("import", help="a local LeRobot v3 dataset -> episodes "
+                                        "(docs/datasets.md, Import)")
+    im.add_argument("src", type=Path, help="the LeRobot dataset folder (meta/info.json)")
+    im.add_argument("--format", required=True, choices=["lerobot"])
+    im.add_argument("--out", type=Path, required=True, help="a new folder for the episodes")
+    im.add_argument("--json", action="store_true")
+    im.set_defaults(handler=_cmd_dataset_import)
     _add_detector(sub)
     add_node_commands(sub)
     add_policy_commands(sub)

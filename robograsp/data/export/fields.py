@@ -8,6 +8,7 @@ read it from here.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,3 +79,12 @@ def state(ee_pose: np.ndarray, gripper: np.ndarray) -> np.ndarray:
 
 def quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
     return np.concatenate([q[..., 1:4], q[..., 0:1]], axis=-1)
+
+
+_TASK_STRING = re.compile(r"^([A-Za-z0-9][A-Za-z0-9_.-]*): pick up the (\S.*)$")
+
+
+def parse_task_string(text: str) -> tuple[str, str] | None:
+    """(task, target) of a `task_string`, or None for any other text (import)."""
+    m = _TASK_STRING.match(text.strip())
+    return (m.group(1), m.group(2).strip()) if m else None

@@ -3,6 +3,9 @@
 The settings follow LeRobot's own encoder (`lerobot.datasets.video_utils.encode_video_frames`):
 a keyframe every 2 frames (g=2) so any frame decodes after at most one other, crf 30, and
 frame i has pts i in a 1/fps time base, so its timestamp is exactly i / fps.
+
+Rollout videos (`robograsp.evaluation.video.write_video`) use the same writer: H.264
+yuv420p is what every browser plays (OpenCV's mp4v, MPEG-4 Part 2, is not).
 """
 
 from __future__ import annotations
@@ -28,11 +31,22 @@ def codec_options(codec: str, gop: int = 2, crf: int = 30) -> dict[str, str]:
     return options
 
 
-class VideoWriter:
-    """Write (H, W, 3) uint8 RGB frames to `path` at `fps`; call `close()` (or use `with`)."""
+def frame_rate(fps: float | Fraction) -> Fraction:
+    """`fps` as an exact rate: whole numbers stay whole, others (29.97) become the nearest
+    fraction with a denominator up to 1001 (30000/1001)."""
+    rate = Fraction(fps).limit_denominator(1001)
+    if rate <= 0:
+        raise ConfigError(f"video frame rate must be > 0, got {fps}")
+    return rate
 
-    def __init__(self, path: Path, fps: int, width: int, height: int, codec: str = "h264",
-                 *, gop: int = 2, crf: int = 30) -> None:
+
+class VideoWriter:
+    """Write (H, W, 3) uint8 RGB frames to `path` at `fps`; call `close()` (or use `with`).
+
+    `fps` may be fractional (a rollout's control rate); frame i is shown at i / fps."""
+
+    def __init__(self, path: Path, fps: float | Fraction, width: int, height: int,
+                 codec: str = "h264", *, gop: int = 2, crf: int = 30) -> None:
         if codec not in CODECS:
             raise ConfigError(f"unknown codec {codec!r}; valid choices: {', '.join(CODECS)}")
         if width % 2 or height % 2:
@@ -40,16 +54,17 @@ class VideoWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.width, self.height, self.fps = width, height, fps
+        self._time_base = 1 / frame_rate(fps)
         self.frames = 0
         # faststart: the index (moov) goes first, so a browser can start playing at once
         self._container = av.open(str(self.path), "w", options={"movflags": "faststart"})
         try:
             self._stream = self._container.add_stream(
-                CODECS[codec], rate=fps, options=codec_options(codec, gop, crf))
+                CODECS[codec], rate=frame_rate(fps), options=codec_options(codec, gop, crf))
             self._stream.width = width
             self._stream.height = height
             self._stream.pix_fmt = PIX_FMT
-            self._stream.time_base = Fraction(1, fps)
+            self._stream.time_base = self._time_base
         except BaseException:
             self._container.close()
             raise
@@ -60,7 +75,7 @@ class VideoWriter:
                               f"{rgb.dtype}, expected ({self.height}, {self.width}, 3) uint8")
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
         frame.pts = self.frames
-        frame.time_base = Fraction(1, self.fps)
+        frame.time_base = self._time_base
         self._container.mux(self._stream.encode(frame))
         self.frames += 1
 
