@@ -469,7 +469,7 @@ def _import_episode(src: Path, tmp: Path, row: dict[str, object], layout: _Layou
     cams = {cam: CameraInfo(cam, w, h, np.zeros((3, 3)))
             for cam, (_, w, h) in layout.cameras.items()}
     streams = {}
-    for cam, (key, w, h) in layout.cameras.items():
+    for cam, (key, _w, _h) in layout.cameras.items():
         try:
             c, f = int(row[f"videos/{key}/chunk_index"]), int(row[f"videos/{key}/file_index"])
             start = float(row[f"videos/{key}/from_timestamp"])  # type: ignore[arg-type]
