@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import gc
 import sys
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,16 +23,12 @@ import numpy as np
 import zenoh
 
 from robograsp.bus.session import open_session
-from robograsp.collect import ACTION_LAYOUT
 from robograsp.control.ik import IKController
-from robograsp.data.meta import CameraInfo, EpisodeMeta
 from robograsp.detection.detector import GraspDetector
 from robograsp.errors import RoboGraspError
 from robograsp.http_guard import HostRule
-from robograsp.sim.observe import Observation
 from robograsp.sim.robot_spec import load_robot_spec
 from robograsp.sim.scene import SceneConfig
-from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
 from teleop_app.cameras.base import CameraRig
 from teleop_app.cameras.sim import SimCameraRig
 from teleop_app.cameras.zenoh_rig import ZenohCameraRig
@@ -45,8 +40,9 @@ from teleop_app.jobs.manager import JobManager
 from teleop_app.perception.live_detector import LiveDetector
 from teleop_app.perception.prompt import PromptBox
 from teleop_app.policy_run.runner import PolicyRunner
-from teleop_app.recording.recorder import Episode, Recorder
+from teleop_app.recording.recorder import Recorder
 from teleop_app.recording.recovery import quarantine_abandoned
+from teleop_app.recording.session import SAVE_WAIT_S, RecordingSession
 from teleop_app.robots.sim import SimRobot
 from teleop_app.robots.zenoh_robot import ZenohRobot
 from teleop_app.security import AccessPolicy
@@ -61,10 +57,6 @@ from teleop_app.teleop.safety import SafetyConfig
 from teleop_app.teleop.xr_input import XRInput
 from teleop_app.timing import GCPauses
 
-OUTCOMES = ("auto", "success", "failure")
-# [s] stop_and_save() waits this long for the save, outside the app lock (0 for the event
-# loop and dashboard callbacks: the result then arrives in `message`).
-SAVE_WAIT_S = 10.0
 SWITCH_INTERVAL = 0.0005  # [s]
 
 
@@ -117,13 +109,11 @@ class TeleopApp:
             self.rig.add_listener(self.live.on_snapshot)
         # Unfinished episodes a crash left behind go to quarantine/ before anything records.
         self.recovery = quarantine_abandoned(cfg.out)
-        self.recorder = Recorder(cfg.out, action=self._action,
-                                 prediction=self.live.best_box if self.live else None,
-                                 on_error=self._on_recording_error,
-                                 on_stall=self._on_writer_stall)
-        self._monitors: tuple[SuccessMonitor, GraspMonitor] | None = None
-        self.rig.add_listener(self._score)
-        self.rig.add_listener(self.recorder.on_snapshot)
+        # The operator's episodes, prompt box and status line (recording/session.py).
+        self.session = RecordingSession(cfg.out, self.robot, self.loop, self.rig, self.live,
+                                        cfg.seed, message=self.recovery.notice)
+        self.rig.add_listener(self.session.on_snapshot)
+        self.rig.add_listener(self.session.recorder.on_snapshot)
         self.policy = AccessPolicy(cfg.host, cfg.token)
         ssl_context = None
         if not cfg.xr_http:
@@ -141,10 +131,8 @@ class TeleopApp:
                                   ssl_context, on_key=self._on_key, on_pose=self.pose_out,
                                   routes=(JobsAPI(self.jobs).register,), seat=self.seat,
                                   hosts=self.hosts)
-        self.message = self.recovery.notice
-        self.prompt: PromptBox | None = None  # the operator's prompt box (dashboard)
-        self.runner = PolicyRunner(self)  # closed-loop policy runs (policy_run/)
-        self._lock = threading.RLock()
+        # Closed-loop policy runs (policy_run/): one more source of the control loop.
+        self.runner = PolicyRunner(self.session, self.loop, self.robot, self.rig, self.live)
         self.gc_pauses = GCPauses()
         self.dashboard: Any = None
         self.proxy: DashboardProxy | None = None
@@ -167,7 +155,7 @@ class TeleopApp:
             # loopback port that answers the proxy only (server/viser_gate.py), and the
             # proxy, which checks Host, Origin and the token, owns --host:--port.
             viser_gate.install()
-            self.dashboard = Dashboard(self, "127.0.0.1", 0)
+            self.dashboard = Dashboard(self._dashboard_parts(), "127.0.0.1", 0)
             viser_gate.verify(self.dashboard.port)
             self.proxy = DashboardProxy(self.cfg.host, self.cfg.port, self.dashboard.port,
                                         self.policy, self.hosts)
@@ -184,7 +172,7 @@ class TeleopApp:
         self.gc_pauses.remove()
         gc.unfreeze()  # an app started again in this process freezes afresh
         self.runner.stop()
-        self.recorder.close()  # an unsaved episode is discarded, the writer process ends
+        self.session.close()  # an unsaved episode is discarded, the writer process ends
         if self.proxy is not None:
             self.proxy.stop()
         if self.dashboard is not None:
@@ -202,6 +190,14 @@ class TeleopApp:
         if self.bus is not None:
             self.bus.close()  # an open session keeps the interpreter from exiting
 
+    def _dashboard_parts(self) -> Any:
+        from teleop_app.dashboard.dashboard import DashboardParts
+
+        return DashboardParts(session=self.session, loop=self.loop, robot=self.robot,
+                              rig=self.rig, live=self.live, seat=self.seat, jobs=self.jobs,
+                              runner=self.runner, safety=self.safety_config,
+                              status=self.status, out=self.cfg.out)
+
     # --- URLs ---------------------------------------------------------------------------
     def urls(self) -> dict[str, str]:
         suffix = self.policy.url_suffix()
@@ -215,143 +211,59 @@ class TeleopApp:
         return {"dashboard": f"http://{host}:{port}/{suffix}", "headset": f"{xr}/{suffix}",
                 "keyboard": f"{xr}/keyboard{suffix}"}
 
-    # --- recording ----------------------------------------------------------------------
-    def _action(self) -> np.ndarray:
-        return np.array([*self.loop.commanded.pos, self.loop.gripper])
+    # --- recording (teleop_app/recording/session.py) -----------------------------------
+    # Kept on the app for the CLI, the tests and scripts; the app's parts use the session.
+    @property
+    def recorder(self) -> Recorder:
+        return self.session.recorder
 
-    def _score(self, snapshot: Observation) -> None:
-        monitors = self._monitors
-        if monitors is None:
-            return
-        with self.robot.lock:
-            monitors[0].update()
-            monitors[1].update(self.loop.gripper)
+    @property
+    def message(self) -> str:
+        return self.session.message
 
-    def _on_recording_error(self, message: str) -> None:
-        self._monitors = None
-        self.message = f"error: {message}"
+    @message.setter
+    def message(self, text: str) -> None:
+        self.session.message = text
 
-    def _on_writer_stall(self, message: str) -> None:
-        """Recorder thread: the writer stopped answering. The episode ends now with its
-        outcome so far; it is saved if the writer resumes (quarantined if it is killed).
-        The scene is left as it is: the operator sees why in `message`."""
-        with self._lock:  # never held while waiting on the writer, so this cannot deadlock
-            episode = self.recorder.stop()
-            success, extra = self._take_outcome("auto")
-            if episode is not None:
-                self.recorder.save(episode, success, extra, self._saved_message(success, ""))
-            self.message = f"error: {message}"
+    @property
+    def prompt(self) -> PromptBox | None:
+        return self.session.prompt
 
-    def _take_outcome(self, outcome: str) -> tuple[bool, dict[str, int]]:
-        """End the episode's monitors: (success, grasp counts for the file's attrs)."""
-        monitors, self._monitors = self._monitors, None
-        attempts = grasps = 0
-        auto_success = False
-        if monitors is not None:
-            monitors[1].close()
-            auto_success = monitors[0].success
-            attempts, grasps = monitors[1].attempts, monitors[1].successes
-        success = auto_success if outcome == "auto" else outcome == "success"
-        return success, {"grasp_attempts": attempts, "grasp_successes": grasps}
-
-    def _saved_message(self, success: bool, note: str) -> Callable[[Episode], None]:
-        def done(episode: Episode) -> None:  # on the recorder thread, when the save ends
-            if episode.result is None:
-                self.message = self.recorder.error or "nothing to save"
-                return
-            early = (f"; stopped early: {episode.stop_reason}"
-                     if episode.stop_reason is not None else "")
-            outcome = "success" if success else "failure"
-            self.message = f"saved {episode.result.name} ({outcome}){early}{note}"
-        return done
+    def set_prompt(self, prompt: PromptBox | None) -> None:
+        self.session.set_prompt(prompt)
 
     def start_recording(self, source: str = "teleop",
                         human: Callable[[], bool] | None = None) -> None:
-        """source: "teleop", or "policy" for a policy run, whose `human` says per step
-        whether the operator has taken over (recorded as /action_human). Returns at once:
-        the file is opened on the recorder's thread (a failure arrives in `message`)."""
-        with self._lock:
-            twin = self.robot.twin
-            task = twin.task
-            prompt = tuple(float(v) for v in twin.grasp_box(twin.target)) if task.prompted else None
-            if task.prompted and self.prompt is not None:
-                prompt = self.prompt.grasp_box()
-            meta = EpisodeMeta(
-                task=task.name, target=twin.target, robot=twin.robot.name, source=source,
-                fps=self.rig.fps, class_names=task.class_names, action_layout=ACTION_LAYOUT,
-                joint_names=twin.robot.arm_joints, object_names=twin.objects,
-                prompt_box=prompt, seed=self.cfg.seed,
-            )
-            cameras = {c: CameraInfo(c, *self.rig.image_size(c), self.rig.intrinsics(c))
-                       for c in self.rig.camera_names}
-            with self.robot.lock:
-                self._monitors = (SuccessMonitor(twin, twin.target),
-                                  GraspMonitor(twin, twin.target))
-            if self.live is not None:
-                self.live.prompt_class = twin.target if task.prompted else None
-            self.recorder.start(meta, cameras, human=human)
-            self.message = "recording"
+        self.session.start_recording(source, human)
 
     def stop_and_save(self, outcome: str = "auto", wait: float = SAVE_WAIT_S) -> Path | None:
-        """Stop the episode and hand its save to the recorder's thread; the scene resets
-        at once (the frames are already captured). Waits up to `wait` s for the file,
-        outside the lock and not at all once the writer is stalled; returns it, or None
-        when nothing was saved (yet): `message` then says what happened, now or later."""
-        with self._lock:
-            episode = self.recorder.stop()
-            success, extra = self._take_outcome(outcome)
-            if episode is None:
-                self.message = self.recorder.error or "nothing to save"
-                return None
-            note = ""
-            if episode.accepted:  # an empty episode is discarded: nothing to reset
-                try:
-                    self.reset_scene()
-                except RoboGraspError as exc:  # e.g. the loop process is gone: still saved
-                    note = f"; scene not reset: {exc}"
-            self.message = "saving…"
-            self.recorder.save(episode, success, extra, self._saved_message(success, note))
-        return self.recorder.wait(episode, wait) if wait > 0 else None
+        return self.session.stop_and_save(outcome, wait)
 
     def discard(self) -> None:
-        with self._lock:
-            self._monitors = None
-            if self.recorder.recording:
-                self.recorder.discard()
-                self.message = "episode discarded"
-                self.reset_scene()
+        self.session.discard()
 
     def rerecord(self) -> None:
-        self.discard()
-        self.start_recording()
+        self.session.rerecord()
 
     def toggle_recording(self) -> None:
-        """Keys and headset buttons (on the event loop): never waits on the writer."""
-        try:
-            if self.recorder.recording:
-                self.stop_and_save(wait=0.0)
-            else:
-                self.start_recording()
-        except RoboGraspError as exc:
-            self.message = f"error: {exc}"
+        self.session.toggle_recording()
 
-    def set_prompt(self, prompt: PromptBox | None) -> None:
-        """The operator's prompt box: shown on the feed, stored with the next episode of a
-        prompted task (instead of the twin's box of the target)."""
-        self.prompt = prompt
+    def reset_scene(self, task: str | None = None, target: str | None = None) -> None:
+        self.session.reset_scene(task, target)
 
+    # --- headset buttons and keyboard page (on the event loop) --------------------------
     def _on_xr_button(self, name: str) -> None:
         if name == "a":
-            self.toggle_recording()
+            self.session.toggle_recording()
         elif name == "b":
-            self.discard()
+            self.session.discard()
         elif name == "thumbstick":  # the operator faces the robot's +x and clicks
             try:
                 done = self.loop.calibrate_from_head()
             except RoboGraspError as exc:  # e.g. the loop process is gone
-                self.message = f"error: headset not calibrated: {exc}"
+                self.session.notify(f"error: headset not calibrated: {exc}")
                 return
-            self.message = "headset calibrated" if done else "no headset pose yet"
+            self.session.notify("headset calibrated" if done else "no headset pose yet")
 
     def _on_key(self, press: KeyPress) -> None:
         action, arg = KEYMAP[press.key]
@@ -361,19 +273,12 @@ class TeleopApp:
             elif action == "gripper":
                 self.loop.nudge_gripper(arg[0])
         except RoboGraspError as exc:  # a dead loop process: shown, the page stays connected
-            self.message = f"error: {exc}"
+            self.session.notify(f"error: {exc}")
             return
         if action == "record":
-            self.toggle_recording()
+            self.session.toggle_recording()
         elif action == "discard":
-            self.discard()
-
-    def reset_scene(self, task: str | None = None, target: str | None = None) -> None:
-        with self._lock:
-            if self.recorder.recording:
-                raise RoboGraspError("stop or discard the episode before resetting the scene")
-            self.robot.reset_scene(task, target)
-            self.loop.resync()
+            self.session.discard()
 
     # --- status -------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:
@@ -430,14 +335,15 @@ class TeleopApp:
             "writer_stalled": rec.writer_stalled,
             "writer_pid": self.recorder.writer_pid,
             "recovery": self.recovery.to_json(),
-            "message": self.message,
+            "message": self.session.message,
             "task": twin.task.name,
             "target": twin.target,
             "realtime_factor": round(self.robot.realtime_factor, 3),
             "detector_hz": round(self.live.rate.rate(), 1) if self.live else None,
             "detector_box": [round(float(v), 4) for v in self.live.best_box()]
             if self.live else None,
-            "prompt": self.prompt.to_json() if self.prompt is not None else None,
+            "prompt": self.session.prompt.to_json() if self.session.prompt is not None
+            else None,
             "policy_run": self.runner.status(),
             "time": time.time(),
         }

@@ -3,7 +3,8 @@
 A single update thread refreshes the 3D twin at `SCENE_HZ`, the camera feeds at up to
 `FEED_HZ` (recording keeps the cameras' full rate; every feed update is encoded and sent to
 every tab, so previews need not match it), and the status text at `STATUS_HZ`. GUI
-callbacks only call into the app; they never touch the robot or the disk themselves.
+callbacks only call into the parts the app hands over (DashboardParts: the recording session,
+the control loop, the runner...); they never touch the robot or the disk themselves.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -25,10 +28,20 @@ from teleop_app.dashboard.policy_panel import PolicyPanel
 from teleop_app.dashboard.prompt_view import PromptView
 from teleop_app.dashboard.replay import EpisodePlayer
 from teleop_app.dashboard.scene_view import TwinSceneView, add_workspace_box
+from teleop_app.recording.session import OUTCOMES, RecordingSession
 from teleop_app.timing import FixedRate
 
 if TYPE_CHECKING:
-    from teleop_app.app import TeleopApp
+    from teleop_app.cameras.base import CameraRig
+    from teleop_app.control.loop import ControlLoop
+    from teleop_app.control.process import LoopProcess
+    from teleop_app.jobs.manager import JobManager
+    from teleop_app.perception.live_detector import LiveDetector
+    from teleop_app.policy_run.runner import PolicyRunner
+    from teleop_app.robots.sim import SimRobot
+    from teleop_app.robots.zenoh_robot import ZenohRobot
+    from teleop_app.teleop.operator import OperatorSeat
+    from teleop_app.teleop.safety import SafetyConfig
 
 SCENE_HZ = 30.0
 FEED_HZ = 15.0
@@ -45,23 +58,43 @@ def scene_every(tabs: int) -> int:
     return max(1, math.ceil(tabs * SCENE_HZ / SCENE_TAB_BUDGET))
 
 
+@dataclass(frozen=True)
+class DashboardParts:
+    """What the dashboard shows and drives, handed over one by one (never the app): the
+    recording session (episodes, prompt, status line), the control loop (gizmo, gripper,
+    calibration), the robot's twin for the 3D view, the cameras and live detector for the
+    feeds, the operator seat, the jobs and the policy runner for their panels."""
+
+    session: RecordingSession
+    loop: ControlLoop | LoopProcess
+    robot: SimRobot | ZenohRobot
+    rig: CameraRig
+    live: LiveDetector | None
+    seat: OperatorSeat
+    jobs: JobManager
+    runner: PolicyRunner
+    safety: SafetyConfig
+    status: Callable[[], dict[str, Any]]
+    out: Path  # the recordings folder (jobs and policy runs look beside it)
+
+
 class Dashboard:
-    def __init__(self, app: "TeleopApp", host: str, port: int) -> None:
-        self.app = app
+    def __init__(self, parts: DashboardParts, host: str, port: int) -> None:
+        self.parts = parts
         self.server = viser.ViserServer(host=host, port=port, label="RoboGrasp teleop",
                                         verbose=False)
         self.port = self.server.get_port()
         self.server.scene.set_up_direction("+z")
         self.server.scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1,
                                    position=(0.3, 0.0, -0.021))
-        cfg = app.safety_config
+        cfg = parts.safety
         add_workspace_box(self.server, cfg.workspace_min, cfg.workspace_max)
-        self._twin = app.robot.twin
+        self._twin = parts.robot.twin
         self.view = TwinSceneView(self.server, self._twin.model)
         self._dragging = False
         self._reverting = False  # a shared input is being put back from here, not by a user
         # Before the GUI: a tab that connects gets its Control folder first.
-        self.control = ControlPanel(self.server, app.seat)
+        self.control = ControlPanel(self.server, parts.seat)
         self._build_gui()
         self._last_snapshot_time = -1.0
         self.scene_updates = 0
@@ -72,19 +105,20 @@ class Dashboard:
 
     # --- GUI ----------------------------------------------------------------------------
     def _build_gui(self) -> None:
-        gui, app = self.server.gui, self.app
-        twin = app.robot.twin
+        gui, p = self.server.gui, self.parts
+        session, loop = p.session, p.loop
+        twin = p.robot.twin
         gated = self._gated  # motion input: the operator's only (see control_panel)
         self.gizmo = self.server.scene.add_transform_controls(
             "/target", scale=0.12, disable_rotations=True,
-            position=tuple(app.loop.commanded.pos))
+            position=tuple(loop.commanded.pos))
         self.gizmo.on_update(self._on_gizmo)
 
         with gui.add_folder("Cameras"):
             blank = np.zeros((twin.config.image_height, twin.config.image_width, 3), np.uint8)
             self.images = {c: gui.add_image(blank, label=c, format="jpeg", jpeg_quality=80)
                            for c in twin.cameras}
-        self.prompt_view = PromptView(self.server, app, twin.config.image_width,
+        self.prompt_view = PromptView(self.server, session, p.robot, twin.config.image_width,
                                       twin.config.image_height)
         with gui.add_folder("Task"):
             self.task_dd = gui.add_dropdown("Task", list(TASKS), initial_value=twin.task.name)
@@ -93,41 +127,42 @@ class Dashboard:
             reset = gui.add_button("Reset scene", icon="refresh")
             self.task_dd.on_update(gated(self._on_task, self._revert_task))
             self.target_dd.on_update(gated(lambda: self._guard(
-                lambda: app.reset_scene(self.task_dd.value, self.target_dd.value)),
+                lambda: session.reset_scene(self.task_dd.value, self.target_dd.value)),
                 self._revert_task))
-            reset.on_click(gated(lambda: self._guard(app.reset_scene)))
+            reset.on_click(gated(lambda: self._guard(session.reset_scene)))
         with gui.add_folder("Teleop"):
             self.status_md = gui.add_markdown("starting…")
             self.gripper = gui.add_slider("Gripper", min=0.0, max=1.0, step=0.01,
                                           initial_value=0.0)
             self.gripper.on_update(gated(
-                lambda: app.loop.set_gripper(self.gripper.value),
-                lambda: self._revert(self.gripper, round(float(app.loop.gripper), 2))))
+                lambda: loop.set_gripper(self.gripper.value),
+                lambda: self._revert(self.gripper, round(float(loop.gripper), 2))))
             calibrate = gui.add_button("Calibrate headset (face forward)")
             calibrate.on_click(gated(lambda: self._note(
-                "headset calibrated" if app.loop.calibrate_from_head()
+                "headset calibrated" if loop.calibrate_from_head()
                 else "no headset pose yet")))
         with gui.add_folder("Recording"):
             self.rec_md = gui.add_markdown("idle")
-            self.outcome = gui.add_dropdown("Outcome", ["auto", "success", "failure"],
+            self.outcome = gui.add_dropdown("Outcome", list(OUTCOMES),
                                             initial_value="auto",
                                             hint="auto: the twin's success check")
             self.start_btn = gui.add_button("Start recording", color="red", icon="player-record")
             self.stop_btn = gui.add_button("Stop + Save", icon="device-floppy")
             self.discard_btn = gui.add_button("Discard", icon="trash")
             self.rerecord_btn = gui.add_button("Re-record", icon="refresh")
-            self.start_btn.on_click(lambda _: self._guard(app.start_recording))
+            self.start_btn.on_click(lambda _: self._guard(session.start_recording))
             self.stop_btn.on_click(lambda _: self._guard(
-                lambda: app.stop_and_save(self.outcome.value, wait=0.0)))  # never waits
-            self.discard_btn.on_click(lambda _: self._guard(app.discard))
-            self.rerecord_btn.on_click(lambda _: self._guard(app.rerecord))
+                lambda: session.stop_and_save(self.outcome.value, wait=0.0)))  # never waits
+            self.discard_btn.on_click(lambda _: self._guard(session.discard))
+            self.rerecord_btn.on_click(lambda _: self._guard(session.rerecord))
             self.saved_md = gui.add_markdown("no episodes saved yet")
             self.replay_dd = gui.add_dropdown("Episode", ["(none)"], initial_value="(none)")
             self.replay_btn = gui.add_button("Replay", icon="player-play")
             self.replay_btn.on_click(lambda _: self._toggle_replay())
         self.player: EpisodePlayer | None = None
-        self.jobs_panel = JobsPanel(self.server, app.jobs, app.cfg.out, twin.task.name)
-        self.policy_panel = PolicyPanel(self.server, app, gated)
+        self.jobs_panel = JobsPanel(self.server, p.jobs, p.out, twin.task.name)
+        self.policy_panel = PolicyPanel(self.server, p.runner, p.jobs, p.out, session.notify,
+                                        gated)
 
     def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
         # While dragging, the gizmo is the operator's; otherwise it follows the target
@@ -136,7 +171,7 @@ class Dashboard:
             self._dragging = False
             return
         self._dragging = event.phase != "end"
-        self.app.loop.set_gizmo_target(np.array(self.gizmo.position))
+        self.parts.loop.set_gizmo_target(np.array(self.gizmo.position))
 
     def _gated(self, action: Callable[[], object],
                refused: Callable[[], object] | None = None) -> Callable[[Any], None]:
@@ -157,31 +192,31 @@ class Dashboard:
             self._reverting = False
 
     def _revert_task(self) -> None:
-        twin = self.app.robot.twin
+        twin = self.parts.robot.twin
         self._revert(self.task_dd, twin.task.name)
         self._revert(self.target_dd, twin.target)
 
     def _note(self, text: str) -> None:
-        self.app.message = text
+        self.parts.session.notify(text)
 
     def _guard(self, action: "callable[[], object]") -> None:  # type: ignore[valid-type]
         try:
             action()
         except RoboGraspError as exc:
-            self.app.message = f"error: {exc}"
+            self._note(f"error: {exc}")
 
     def _toggle_replay(self) -> None:
         if self.player is not None and self.player.playing:
             self.player.stop()
             return
-        saved = {p.name: p for p in self.app.recorder.saved}
+        saved = {p.name: p for p in self.parts.session.saved}
         path = saved.get(self.replay_dd.value)
         if path is None:
-            self.app.message = "pick a saved episode to replay"
+            self._note("pick a saved episode to replay")
             return
-        self.player = EpisodePlayer(path, self.app.robot.twin, self._show_replay)
+        self.player = EpisodePlayer(path, self.parts.robot.twin, self._show_replay)
         self.player.start()
-        self.app.message = f"replaying {path.name}"
+        self._note(f"replaying {path.name}")
 
     def _show_replay(self, images: dict[str, np.ndarray], data: object, t: int, n: int) -> None:
         for camera, handle in self.images.items():
@@ -201,7 +236,7 @@ class Dashboard:
         task = TASKS[self.task_dd.value]
         self.target_dd.options = list(task.target_names)
         self.target_dd.value = task.target_names[0]
-        self._guard(lambda: self.app.reset_scene(task.name, task.target_names[0]))
+        self._guard(lambda: self.parts.session.reset_scene(task.name, task.target_names[0]))
 
     # --- updates ------------------------------------------------------------------------
     def _run(self) -> None:
@@ -219,12 +254,12 @@ class Dashboard:
                 if i % status_every == 0:
                     self._update_status()
             except Exception as exc:  # noqa: BLE001 - a display glitch must not kill the UI
-                self.app.message = f"dashboard: {exc}"
+                self._note(f"dashboard: {exc}")
             i += 1
             rate.sleep()
 
     def _update_scene(self) -> None:
-        robot = self.app.robot
+        robot = self.parts.robot
         with robot.lock:
             rebuilt = robot.twin is not self._twin
             if not rebuilt:
@@ -236,18 +271,18 @@ class Dashboard:
         else:
             self.view.send(poses)
         if not self._dragging:
-            target = self.app.loop.commanded.pos
+            target = self.parts.loop.commanded.pos
             if np.linalg.norm(np.array(self.gizmo.position) - target) > 1e-4:
                 self.gizmo.position = tuple(float(v) for v in target)
         self.scene_updates += 1
 
     def _update_images(self) -> None:
-        snapshot = self.app.rig.latest()
+        snapshot = self.parts.rig.latest()
         if snapshot is None or snapshot.timestamp == self._last_snapshot_time:
             return
         self._last_snapshot_time = snapshot.timestamp
-        names = self.app.robot.twin.task.class_names
-        live = self.app.live.latest() if self.app.live is not None else None
+        names = self.parts.robot.twin.task.class_names
+        live = self.parts.live.latest() if self.parts.live is not None else None
         for camera, handle in self.images.items():
             image = snapshot.images.get(camera)
             if image is None:
@@ -266,7 +301,7 @@ class Dashboard:
 
     def _update_status(self) -> None:
         self.control.update()
-        s = self.app.status()
+        s = self.parts.status()
         clutch = "ENGAGED" if s["engaged"] else "released"
         self.status_md.content = (
             f"**Clutch** {clutch} · source `{s['source']}` · safety `{s['safety_state']}`  \n"
@@ -291,8 +326,8 @@ class Dashboard:
         self.rec_md.content = (
             f"**{state}** {s['episode_seconds']:.1f} s · {s['frames']} frames · "
             f"{s['dropped_frames']} dropped  \n{s['message']}")
-        saved = self.app.recorder.saved[-8:]
-        names = [p.name for p in reversed(self.app.recorder.saved)]
+        saved = self.parts.session.saved[-8:]
+        names = [p.name for p in reversed(self.parts.session.saved)]
         if names and list(self.replay_dd.options) != names:
             self.replay_dd.options = names
             self.replay_dd.value = names[0]

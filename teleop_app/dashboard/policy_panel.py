@@ -1,7 +1,7 @@
 """The dashboard's Policy run panel: pick a checkpoint and a grasp-box source, Run / Stop /
 Resume, and the live view of the run (predicted action chunk in 3D, box on the front feed).
 
-Everything goes through the app's PolicyRunner (teleop_app/policy_run/runner.py); a GUI
+Everything goes through the PolicyRunner (teleop_app/policy_run/runner.py); a GUI
 callback only starts, stops or resumes a run and never waits on the policy (loading and
 inference happen on the runner's thread; Stop waits at most one policy period plus the
 episode's save). The panel refreshes on its own timer thread at REFRESH_HZ.
@@ -20,11 +20,11 @@ import viser
 
 from robograsp.errors import RoboGraspError
 from teleop_app.policy_run.checkpoints import finished_runs
-from teleop_app.policy_run.runner import BOX_SOURCES, RunConfig
+from teleop_app.policy_run.runner import BOX_SOURCES, PolicyRunner, RunConfig
 from teleop_app.timing import FixedRate
 
 if TYPE_CHECKING:
-    from teleop_app.app import TeleopApp
+    from teleop_app.jobs.manager import JobManager
 
 REFRESH_HZ = 5.0
 TYPED = "(path below)"
@@ -51,13 +51,16 @@ def draw_policy_box(image: np.ndarray, box: np.ndarray, label: str) -> np.ndarra
 
 
 class PolicyPanel:
-    def __init__(self, server: viser.ViserServer, app: TeleopApp,
+    def __init__(self, server: viser.ViserServer, runner: PolicyRunner, jobs: JobManager,
+                 recordings: Path, notify: Callable[[str], None],
                  gated: Gate | None = None) -> None:
-        """gated: wraps the callbacks that move the arm (Run, Resume) so that only the
-        operator's clicks act (control_panel.py); Stop is open to every client."""
-        self.server, self.app = server, app
+        """jobs and recordings: where the Checkpoint list finds finished training runs (the
+        jobs' outputs, and runs/ beside the recordings folder); notify: the operator's
+        status line; gated: wraps the callbacks that move the arm (Run, Resume) so that
+        only the operator's clicks act (control_panel.py); Stop is open to every client."""
+        self.server, self.runner, self.jobs, self.notify = server, runner, jobs, notify
         self._gated: Gate = gated if gated is not None else (lambda f: lambda _: f())
-        self._extra_dirs = (Path(app.cfg.out).parent / "runs",)
+        self._extra_dirs = (Path(recordings).parent / "runs",)
         self._spline: object | None = None
         self._points: object | None = None
         self._shown: int | None = None  # id() of the horizon drawn
@@ -89,10 +92,10 @@ class PolicyPanel:
         self.refresh_btn.on_click(lambda _: self.refresh())
         self.run_btn.on_click(self._gated(self.run))
         self.stop_btn.on_click(lambda _: self.stop_run())
-        self.resume_btn.on_click(self._gated(lambda: self._guard(self.app.runner.resume)))
+        self.resume_btn.on_click(self._gated(lambda: self._guard(self.runner.resume)))
 
     def _choices(self) -> list[str]:
-        runs = [str(p) for p in finished_runs(self.app.jobs, self._extra_dirs)]
+        runs = [str(p) for p in finished_runs(self.jobs, self._extra_dirs)]
         return runs + [TYPED] if runs else [TYPED]
 
     def refresh(self) -> None:
@@ -106,7 +109,7 @@ class PolicyPanel:
         try:
             action()
         except RoboGraspError as exc:
-            self.app.message = f"error: {exc}"
+            self.notify(f"error: {exc}")
 
     def config(self) -> RunConfig:
         """The run the form describes (ConfigError / CheckpointError naming the field)."""
@@ -120,21 +123,21 @@ class PolicyPanel:
                          record=bool(self.record.value))
 
     def run(self) -> None:
-        self._guard(lambda: self.app.runner.start(self.config()))
+        self._guard(lambda: self.runner.start(self.config()))
 
     def stop_run(self) -> None:
-        self._guard(self.app.runner.stop)
+        self._guard(self.runner.stop)
 
     # --- live view ----------------------------------------------------------------------
     def overlay(self, image: np.ndarray) -> np.ndarray:
         """The front feed with the box the running policy sees."""
-        runner = self.app.runner
+        runner = self.runner
         if not runner.active or runner.box_source == "none":
             return image
         return draw_policy_box(image, runner.box, f"policy box ({runner.box_source})")
 
     def _update_scene(self) -> None:
-        runner = self.app.runner
+        runner = self.runner
         horizon, chunk = runner.horizon, runner.chunk
         if not runner.active or horizon is None or chunk is None:
             self._clear_scene()
@@ -162,7 +165,7 @@ class PolicyPanel:
         return self._spline is not None
 
     def _update_state(self) -> None:
-        s = self.app.runner.status()
+        s = self.runner.status()
         state = s["state"]
         self.run_btn.disabled = state in ("loading", "policy", "operator")
         self.stop_btn.disabled = state not in ("loading", "policy", "operator")
@@ -192,7 +195,7 @@ class PolicyPanel:
                 if i % int(5 * REFRESH_HZ) == 0:
                     self.refresh()
             except Exception as exc:  # noqa: BLE001 - a display glitch must not kill the UI
-                self.app.message = f"policy panel: {exc}"
+                self.notify(f"policy panel: {exc}")
             i += 1
             rate.sleep()
 

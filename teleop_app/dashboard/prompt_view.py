@@ -5,13 +5,13 @@ millimetre per pixel, away from the twin) and points each viewer's camera straig
 while it is on, a drag on the canvas (viser rect-select) sets the prompt box and a click
 inside a drawn detection adopts that box. Screen points become image pixels through
 teleop_app/perception/prompt.py, so the stored box is in exact image pixels. The prompt
-lives in the app (`TeleopApp.prompt`): shown on both feeds, stored with the next episode
-of a prompted task, and reported in /api/status.
+lives in the recording session (`RecordingSession.prompt`): shown on both feeds, stored
+with the next episode of a prompted task, and reported in /api/status.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import cv2
 import numpy as np
@@ -21,7 +21,23 @@ from robograsp.errors import RoboGraspError
 from teleop_app.perception.prompt import FeedPlane, PromptBox, PromptError, ViewCamera, box_at
 
 if TYPE_CHECKING:
-    from teleop_app.app import TeleopApp
+    from robograsp.sim.twin import Twin
+
+
+class PromptHolder(Protocol):
+    """Where the prompt lives (the recording session) and the status line it writes."""
+
+    @property
+    def prompt(self) -> PromptBox | None: ...
+
+    def set_prompt(self, prompt: PromptBox | None) -> None: ...
+
+    def notify(self, text: str) -> None: ...
+
+
+class HasTwin(Protocol):
+    @property
+    def twin(self) -> Twin: ...  # the task's class names and target
 
 FEED_CENTER = np.array([0.3, 2.0, 1.0])  # [m], world; well clear of the arm and the table
 FEED_WXYZ = np.array([np.sqrt(0.5), -np.sqrt(0.5), 0.0, 0.0])  # image x -> +x, y -> -z
@@ -43,9 +59,9 @@ def draw_prompt(image: np.ndarray, prompt: PromptBox | None) -> np.ndarray:
 
 
 class PromptView:
-    def __init__(self, server: viser.ViserServer, app: TeleopApp, width: int,
-                 height: int) -> None:
-        self.server, self.app = server, app
+    def __init__(self, server: viser.ViserServer, holder: PromptHolder, robot: HasTwin,
+                 width: int, height: int) -> None:
+        self.server, self.holder, self.robot = server, holder, robot
         self.plane = FeedPlane.from_pose(FEED_CENTER, FEED_WXYZ, METRES_PER_PX, width, height)
         self.active = False
         self._feed: viser.ImageHandle | None = None
@@ -55,9 +71,10 @@ class PromptView:
             self.toggle = gui.add_button("Draw prompt", icon="crosshair",
                                          hint="drag a box on the front image, or click a "
                                               "detected item")
-            names = list(app.robot.twin.task.class_names)
-            self.cls = gui.add_dropdown("Class", names, initial_value=app.robot.twin.target
-                                        if app.robot.twin.target in names else names[0])
+            twin = robot.twin
+            names = list(twin.task.class_names)
+            self.cls = gui.add_dropdown("Class", names, initial_value=twin.target
+                                        if twin.target in names else names[0])
             clear = gui.add_button("Clear prompt", icon="x")
             self.md = gui.add_markdown("no prompt")
         self.toggle.on_click(lambda _: self.stop_drawing() if self.active else self.start())
@@ -118,7 +135,7 @@ class PromptView:
         if a is None or b is None:
             self._note("drag on the image")
             return
-        names = list(self.app.robot.twin.task.class_names)
+        names = list(self.robot.twin.task.class_names)
         label = names.index(self.cls.value) if self.cls.value in names else 0
         self._guard(lambda: self._set(PromptBox.from_corners(
             a, b, label, self.plane.width, self.plane.height)))
@@ -135,11 +152,11 @@ class PromptView:
             box, self.plane.width, self.plane.height)))
 
     def _set(self, prompt: PromptBox | None) -> None:
-        self.app.set_prompt(prompt)
+        self.holder.set_prompt(prompt)
         if prompt is None:
             self.md.content = "no prompt"
             return
-        names = self.app.robot.twin.task.class_names
+        names = self.robot.twin.task.class_names
         x0, y0, x1, y1 = prompt.pixels()
         name = names[prompt.cls] if 0 <= prompt.cls < len(names) else str(prompt.cls)
         self.md.content = (f"**{name}** ({prompt.source}) x {x0}..{x1}, y {y0}..{y1} px")
@@ -147,7 +164,7 @@ class PromptView:
             self.cls.value = name
 
     def _note(self, text: str) -> None:
-        self.app.message = text
+        self.holder.notify(text)
 
     def _guard(self, action: callable[[], object]) -> None:  # type: ignore[valid-type]
         try:
@@ -160,7 +177,7 @@ class PromptView:
         """The front image (boxes already drawn) with the prompt; updates the feed plane.
         boxes: the detections drawn on it (K, 6), the ones a click can adopt."""
         self._boxes = np.atleast_2d(np.asarray(boxes, np.float64)).reshape(-1, 6)
-        image = draw_prompt(image, self.app.prompt)
+        image = draw_prompt(image, self.holder.prompt)
         if self._feed is not None:
             self._feed.image = image
         return image

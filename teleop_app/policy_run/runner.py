@@ -44,7 +44,13 @@ from teleop_app.timing import FixedRate
 
 if TYPE_CHECKING:
     from robograsp.detection.detector import GraspDetector
-    from teleop_app.app import TeleopApp
+    from teleop_app.cameras.base import CameraRig
+    from teleop_app.control.loop import ControlLoop
+    from teleop_app.control.process import LoopProcess
+    from teleop_app.perception.live_detector import LiveDetector
+    from teleop_app.recording.session import RecordingSession
+    from teleop_app.robots.sim import SimRobot
+    from teleop_app.robots.zenoh_robot import ZenohRobot
 
 BOX_SOURCES = CHOICES  # robograsp/box_sources.py
 STATES = ("idle", "loading", "policy", "operator", "stopped", "error")
@@ -94,10 +100,18 @@ class _Action:
 
 
 class PolicyRunner:
-    """Start / stop / resume policy runs on the app's robot (one at a time)."""
+    """Start / stop / resume policy runs on the app's robot (one at a time).
 
-    def __init__(self, app: TeleopApp) -> None:
-        self.app = app
+    Its collaborators: the recording session (a recorded run is one more episode; the
+    prompt box; the status line), the control loop the policy's plan goes to (and whose
+    clutch or gizmo takes over), the robot (its kind and twin: ground-truth boxes exist
+    only on the twin), the cameras and the app's live detector."""
+
+    def __init__(self, session: RecordingSession, loop: ControlLoop | LoopProcess,
+                 robot: SimRobot | ZenohRobot, rig: CameraRig,
+                 live: LiveDetector | None) -> None:
+        self.session, self.loop, self.robot, self.rig, self.live = (
+            session, loop, robot, rig, live)
         self._lock = threading.RLock()  # the state property syncs under it, from inside too
         self._state = "idle"
         self._action: _Action | None = None
@@ -140,7 +154,7 @@ class PolicyRunner:
         """The loop latches a take-over the tick it happens (it then ignores the plan);
         this brings the run's state up to it whenever anyone looks."""
         with self._lock:
-            if self._state == "policy" and self.app.loop.taken_over(self._generation):
+            if self._state == "policy" and self.loop.taken_over(self._generation):
                 self._state = "operator"
                 self._action = None
                 self.takeovers += 1
@@ -149,9 +163,9 @@ class PolicyRunner:
         """Hand the loop the current action (call with the lock held)."""
         action = self._action
         if self._state not in ("policy", "operator"):
-            self.app.loop.set_plan(None)
+            self.loop.set_plan(None)
             return
-        self.app.loop.set_plan(Plan(
+        self.loop.set_plan(Plan(
             None if action is None else action.pos,
             0.0 if action is None else action.gripper,
             0.0 if action is None else action.stamp, self._period, self._generation))
@@ -162,7 +176,7 @@ class PolicyRunner:
         with self._lock:
             if self.active:
                 raise PolicyRunError("a policy run is going on; stop it first")
-            if config.record and self.app.recorder.recording:
+            if config.record and self.session.recording:
                 raise PolicyRunError("an episode is being recorded; stop or discard it "
                                      "before recording a policy run")
             self._finish_thread()
@@ -192,7 +206,7 @@ class PolicyRunner:
             self._sync_takeover()
             if self._state != "operator":
                 raise PolicyRunError(f"nothing to resume: the run is {self._state}")
-            if self.app.loop.engaged:
+            if self.loop.engaged:
                 raise PolicyRunError("release the headset clutch before resuming")
             self._queue_reset = True
             self._action = None
@@ -208,7 +222,7 @@ class PolicyRunner:
 
     # --- the runner thread --------------------------------------------------------------
     def _run(self, config: RunConfig) -> None:
-        app = self.app
+        session = self.session
         recording = False
         try:
             import torch
@@ -221,7 +235,7 @@ class PolicyRunner:
             self._period = 1.0 / policy.fps
             policy.reset(config.seed)
             if config.record:
-                app.start_recording(source="policy", human=self.human_step)
+                session.start_recording(source="policy", human=self.human_step)
                 recording = True
             with self._lock:
                 self._state = "policy"
@@ -234,20 +248,20 @@ class PolicyRunner:
             with self._lock:
                 self._state = "error"
             self.error = f"policy run: {exc}"
-            app.message = self.error
+            session.notify(self.error)
         finally:
             with self._lock:
                 self._action = None
                 self._publish()  # stopped or error: the loop forgets the plan
             if recording:
-                self._save(app)
+                self._save()
 
-    def _save(self, app: TeleopApp) -> None:
+    def _save(self) -> None:
         try:
-            self.saved = app.stop_and_save(self._outcome)
+            self.saved = self.session.stop_and_save(self._outcome)
         except RoboGraspError as exc:
             self.error = f"saving the policy run: {exc}"
-            app.message = self.error
+            self.session.notify(self.error)
 
     def _loop(self, policy: Policy, detector: GraspDetector | None, config: RunConfig) -> None:
         rate = FixedRate(policy.fps)
@@ -258,7 +272,7 @@ class PolicyRunner:
         while self._running.is_set():
             if config.max_seconds is not None and time.monotonic() - started > config.max_seconds:
                 break
-            snapshot = self.app.rig.latest()
+            snapshot = self.rig.latest()
             if snapshot is None or (last_stamp is not None and
                                     snapshot.timestamp - last_stamp > SNAPSHOT_MAX_AGE):
                 rate.sleep()
@@ -303,20 +317,20 @@ class PolicyRunner:
         if not policy.config.use_grasp_box:
             return "none"
         if config.box != "auto":
-            if config.box == "detector" and detector is None and self.app.live is None:
+            if config.box == "detector" and detector is None and self.live is None:
                 raise PolicyRunError("box source 'detector' needs detector weights (here or "
                                      "the app's --detector)")
-            if config.box == "prompt" and self.app.prompt is None:
+            if config.box == "prompt" and self.session.prompt is None:
                 raise PolicyRunError("box source 'prompt': draw a prompt box on the front "
                                      "feed first")
             return config.box
-        return resolve(True, self.app.prompt is not None,
-                       detector is not None or self.app.live is not None,
-                       ground_truth=self.app.robot.kind == "sim")
+        return resolve(True, self.session.prompt is not None,
+                       detector is not None or self.live is not None,
+                       ground_truth=self.robot.kind == "sim")
 
     def _observation(self, policy: Policy, snapshot: Observation,
                      detector: GraspDetector | None) -> PolicyObservation:
-        twin = self.app.robot.twin
+        twin = self.robot.twin
         names: tuple[str, ...] = tuple(twin.task.class_names)
         source = self.box_source
         box: np.ndarray | None
@@ -326,10 +340,10 @@ class PolicyRunner:
             classes = box_classes(twin.task.prompted, twin.target, names, detector.names)
             box = detector.detect([snapshot.images[FRONT_CAMERA]], classes)[0]
             names = detector.names
-        elif source == "detector" and self.app.live is not None:
-            box = self.app.live.best_box()
+        elif source == "detector" and self.live is not None:
+            box = self.live.best_box()
         elif source == "prompt":
-            prompt = self.app.prompt
+            prompt = self.session.prompt
             box = np.asarray(prompt.grasp_box() if prompt is not None else NO_BOX)
         elif source == "gt":
             box = np.asarray(snapshot.grasp_box, dtype=np.float64)

@@ -12,9 +12,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from teleop_app.timing import RateMeter
-
 from teleop_app.teleop.xr_messages import BUTTON_A, BUTTON_B, THUMBSTICK, XRFrame
+from teleop_app.timing import RateMeter
 
 PRESS = 0.5
 
