@@ -63,6 +63,12 @@ class ArmDriver(abc.ABC):
         reading = self.read()
         self.command(reading.q, reading.gripper)
 
+    def bus_extras(self, session: zenoh.Session, keys: Keys,
+                   arm: str) -> Callable[[], None] | None:
+        """Something the node calls after each state it publishes, or None (most arms).
+        The twin publishes its whole scene there, for the sim camera node."""
+        return None
+
 
 @dataclass(frozen=True)
 class ArmNodeConfig:

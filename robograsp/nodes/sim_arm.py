@@ -83,6 +83,9 @@ class SimArmDriver(ArmDriver):
             q = self.twin.arm_qpos()
         self.physics.command(q, self.physics.gripper_command)
 
+    def bus_extras(self, session: zenoh.Session, keys: Keys, arm: str) -> WorldPublisher:
+        return WorldPublisher(session, keys, arm, self)
+
     def world(self) -> SimWorld:
         with self.lock:
             return SimWorld(self.twin.data.qpos.copy(), self.twin.task.name, self.twin.target,
