@@ -12,6 +12,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from robograsp.data.curate_cli import add_curation_commands
 from robograsp.errors import RoboGraspError
 from robograsp.evaluation.cli import add_eval_commands
 from robograsp.nodes.cli import add_node_commands
@@ -237,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print a final JSON summary line")
     p.set_defaults(handler=_cmd_collect)
 
-    d = sub.add_parser("dataset", help="check or summarise a folder of episodes")
+    d = sub.add_parser("dataset", help="check, summarise, curate, export or import episodes")
     dsub = d.add_subparsers(dest="dataset_command", required=True)
     c = dsub.add_parser("check", help="validate every episode; exit 1 if any is bad")
     c.add_argument("dir", type=Path)
@@ -269,6 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--out", type=Path, required=True, help="a new folder for the episodes")
     im.add_argument("--json", action="store_true")
     im.set_defaults(handler=_cmd_dataset_import)
+    add_curation_commands(dsub)
     _add_detector(sub)
     add_node_commands(sub)
     add_policy_commands(sub)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from robograsp.data import schema
+from robograsp.data.layout import episode_files, partial_files
 from robograsp.data.meta import range_problems
 from robograsp.data.reader import EpisodeReader
 from robograsp.errors import ConfigError, EpisodeError, RoboGraspError
@@ -190,10 +191,7 @@ def _scan(root: Path) -> tuple[list[Path], list[Path]]:
         return ([], [root]) if is_partial else ([root], [])
     if not root.is_dir():
         raise ConfigError(f"dataset root {str(root)!r} does not exist")
-    episodes = sorted(p for p in root.rglob(f"*{schema.FILE_SUFFIX}") if p.is_file())
-    partial = sorted(p for p in root.rglob(f"*{schema.FILE_SUFFIX}{schema.PARTIAL_SUFFIX}")
-                     if p.is_file())
-    return episodes, partial
+    return episode_files(root), partial_files(root)  # trash/ and quarantine/ set aside
 
 
 def check_dataset(root: str | Path, *, decode_images: bool = True) -> DatasetReport:

@@ -18,6 +18,7 @@ import torch
 from tqdm import tqdm
 
 from robograsp.data import schema
+from robograsp.data.layout import episode_files
 from robograsp.data.reader import EpisodeReader
 from robograsp.errors import ConfigError, EpisodeError
 from robograsp.policies.config import PolicyConfig
@@ -31,14 +32,15 @@ class DatasetError(ConfigError):
 
 
 def find_episodes(dirs: Sequence[str | Path]) -> list[Path]:
-    """Every episode file under `dirs` (searched recursively), sorted; errors if none."""
+    """Every episode file under `dirs` (searched recursively; trash/ and quarantine/ set
+    aside: robograsp/data/layout.py), sorted; errors if none."""
     paths: list[Path] = []
     for d in dirs:
         d = Path(d)
         if d.is_file() and d.suffix == schema.FILE_SUFFIX:
             paths.append(d)
         elif d.is_dir():
-            paths.extend(sorted(d.rglob(f"*{schema.FILE_SUFFIX}")))
+            paths.extend(episode_files(d))
         else:
             raise DatasetError(f"--data {d}: no such file or folder")
     if not paths:

@@ -159,6 +159,16 @@ class Dashboard:
             self.replay_dd = gui.add_dropdown("Episode", ["(none)"], initial_value="(none)")
             self.replay_btn = gui.add_button("Replay", icon="player-play")
             self.replay_btn.on_click(lambda _: self._toggle_replay())
+            # The picked episode's curation: to trash/ (nothing deleted), or its outcome
+            # corrected. The operator's only, like motion: a watcher cannot curate.
+            self.relabel_dd = gui.add_dropdown("Relabel as", ["success", "failure"],
+                                               initial_value="success")
+            self.relabel_btn = gui.add_button("Relabel", icon="tag")
+            self.trash_btn = gui.add_button("Move to trash", icon="trash-x")
+            self.relabel_btn.on_click(gated(lambda: self._guard(lambda: session.relabel(
+                self.replay_dd.value, self.relabel_dd.value))))
+            self.trash_btn.on_click(gated(lambda: self._guard(
+                lambda: session.trash(self.replay_dd.value))))
         self.player: EpisodePlayer | None = None
         self.jobs_panel = JobsPanel(self.server, p.jobs, p.out, twin.task.name)
         self.policy_panel = PolicyPanel(self.server, p.runner, p.jobs, p.out, session.notify,
@@ -327,13 +337,13 @@ class Dashboard:
             f"**{state}** {s['episode_seconds']:.1f} s · {s['frames']} frames · "
             f"{s['dropped_frames']} dropped  \n{s['message']}")
         saved = self.parts.session.saved[-8:]
-        names = [p.name for p in reversed(self.parts.session.saved)]
-        if names and list(self.replay_dd.options) != names:
+        names = [p.name for p in reversed(self.parts.session.saved)] or ["(none)"]
+        if list(self.replay_dd.options) != names:  # a new save or a trashed one: newest
             self.replay_dd.options = names
             self.replay_dd.value = names[0]
-        if saved:
-            self.saved_md.content = f"**Saved ({s['episodes_saved']})**  \n" + "  \n".join(
-                f"`{p.name}`" for p in reversed(saved))
+        self.saved_md.content = (
+            f"**Saved ({s['episodes_saved']})**  \n" + "  \n".join(
+                f"`{p.name}`" for p in reversed(saved)) if saved else "no episodes saved yet")
 
     def stop(self) -> None:
         if self.player is not None:

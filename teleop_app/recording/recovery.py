@@ -33,8 +33,8 @@ from pathlib import Path
 import h5py
 
 from robograsp.data import schema
+from robograsp.data.layout import QUARANTINE_DIR
 
-QUARANTINE_DIR = "quarantine"
 NOTE_SUFFIX = ".json"
 LIVE_WINDOW_S = 30.0  # [s] only used where HDF5 file locking is off
 

@@ -1,7 +1,7 @@
 """The operator's episodes: one object owns recording on the app's robot.
 
 Start, Stop + Save (with its outcome), Discard, Re-record, the scene reset between
-episodes, the prompt box stored with the next episode of a prompted task, and the one
+episodes, trash / relabel of a saved episode, the prompt box stored with the next episode of a prompted task, and the one
 status line the dashboard shows (`message`). The dashboard, the policy runner, the headset
 buttons and the keyboard page all act through this object; none of them sees the app,
 which only builds it and feeds it camera snapshots (teleop_app/app.py).
@@ -21,6 +21,7 @@ from typing import Protocol
 import numpy as np
 
 from robograsp.collect import ACTION_LAYOUT
+from robograsp.data.curate import Selection, relabel, remove
 from robograsp.data.meta import CameraInfo, EpisodeMeta
 from robograsp.errors import RoboGraspError
 from robograsp.geometry import Pose
@@ -186,6 +187,29 @@ class RecordingSession:
                 raise RoboGraspError("stop or discard the episode before resetting the scene")
             self.robot.reset_scene(task, target)
             self.loop.resync()
+
+    # --- curation of this session's saved episodes (robograsp/data/curate.py) ----------
+    def _saved_path(self, name: str) -> Path:
+        for path in self.recorder.saved:
+            if path.name == name:
+                return path
+        raise RoboGraspError(f"{name!r} is not an episode saved in this session")
+
+    def trash(self, name: str) -> Path:
+        """Move a saved episode to `<out>/trash/` (kept there, out of training and export);
+        `robograsp dataset mv <out>/trash <out> --file NAME` restores it."""
+        path = self._saved_path(name)
+        result = remove(path.parent, Selection(files=(str(path),)))
+        (_, where), = result.moved
+        self.recorder.saved.remove(path)
+        self.message = f"moved {name} to {where.parent.name}/ (restore: robograsp dataset mv)"
+        return where
+
+    def relabel(self, name: str, outcome: str) -> None:
+        """Set a saved episode's outcome (atomic rewrite of the file)."""
+        changed = relabel(self._saved_path(name), outcome)
+        self.message = (f"relabelled {name} {outcome}" if changed
+                        else f"{name} is already a {outcome}")
 
     def close(self) -> None:
         """An unsaved episode is discarded, the writer process ends."""

@@ -399,3 +399,37 @@ def test_replay_of_a_saved_episode(app: RunningApp, tab: Tab) -> None:
     _wait(lambda: ((d := front_distance()) is not None and d > FAR), 5.0,
           "the live feed to come back after the replay")
     assert app.app.dashboard.player.error is None
+
+
+def test_relabel_and_trash_a_saved_episode(app: RunningApp, tab: Tab) -> None:
+    """Pick an older episode, relabel it, then move it to the trash: the file says the new
+    outcome, then lies whole in <out>/trash/, and the dropdown no longer offers it."""
+    from robograsp.data.layout import TRASH_DIR
+
+    tab.choose("Outcome", "success")
+    tab.start_recording()
+    older = tab.stop_and_save()
+    tab.choose("Outcome", "auto")
+    tab.start_recording()
+    newest = tab.stop_and_save()
+    dropdown = tab.page.get_by_role("combobox", name="Episode")
+    _wait(lambda: dropdown.input_value() == newest.name, 5.0, "the newest episode offered")
+    tab.choose("Episode", older.name)
+    tab.choose("Relabel as", "failure")
+    tab.click("Relabel")
+    tab.see(f"relabelled {older.name} failure")
+    assert _success(older) is False
+    with EpisodeReader(older) as reader:
+        frames = len(reader)
+    tab.click("Move to trash")
+    tab.see(f"moved {older.name} to {TRASH_DIR}/")
+    trashed = app.out / TRASH_DIR / older.name
+    assert trashed.is_file() and not older.exists()
+    with EpisodeReader(trashed) as reader:  # whole, with its new outcome
+        assert len(reader) == frames and reader.meta.success is False
+    _wait(lambda: dropdown.input_value() == newest.name, 5.0,
+          "the dropdown to move to the newest episode")
+    tab.page.get_by_role("combobox", name="Episode").click()
+    offered = tab.page.get_by_role("option").all_inner_texts()
+    tab.page.keyboard.press("Escape")
+    assert older.name not in offered and newest.name in offered, offered
