@@ -169,3 +169,36 @@ def test_trigger_closes_gripper(teleop_app: Any, headset: Any) -> None:
     s = app.wait_for(lambda s: s["gripper"] > s0["gripper"] + 0.3, timeout=5.0,
                      what="the gripper to close")
     assert s["gripper"] > s0["gripper"] + 0.3, s
+
+
+def test_thumbstick_click_calibrates_the_heading(teleop_app: Any, headset: Any) -> None:
+    """docs/teleop.md: face the robot's +x and click the thumbstick. With the headset
+    turned 90 degrees left, a hand moved along the new forward (XR -x) moves the arm along
+    +x after the click; before it, the same motion maps to the base's +y."""
+    page, app = headset, teleop_app
+    half = float(np.sqrt(0.5))
+    page.evaluate("([y, w]) => window.__xrDevice.quaternion.set(0, y, 0, w)", [half, half])
+    forward = (-0.08, 0.0, 0.0)  # the turned head's forward, in the XR frame
+
+    def displacement() -> np.ndarray:
+        _button(page, "squeeze", 1.0)
+        app.wait_for(lambda s: s["engaged"], timeout=5.0, what="the clutch to engage")
+        start = _ee(_settle(app))
+        _move(page, forward, 600)
+        moved = _ee(_settle(app)) - start
+        _button(page, "squeeze", 0.0)
+        app.wait_for(lambda s: not s["engaged"], timeout=5.0, what="the clutch to release")
+        _move(page, tuple(-v for v in forward), 300)  # the hand back, clutch released
+        return moved
+
+    before = displacement()
+    np.testing.assert_allclose(before, _xr_to_base(np.array(forward)), atol=EE_TOL)
+    assert abs(before[1]) > 0.06, f"uncalibrated, XR -x should move the arm along +y: {before}"
+
+    _button(page, "thumbstick", 1.0)
+    app.wait_for(lambda s: s["message"] == "headset calibrated", timeout=5.0,
+                 what="the thumbstick click to calibrate the headset")
+    _button(page, "thumbstick", 0.0)
+    after = displacement()
+    assert after[0] > 0.06 and abs(after[1]) < EE_TOL, (
+        f"calibrated facing the robot's +x, forward should move the arm along +x: {after}")
