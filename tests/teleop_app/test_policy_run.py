@@ -187,3 +187,51 @@ def test_run_policy_from_the_dashboard_panel(tmp_path: Path, quick_run: Path) ->
         assert app.status()["policy_run"]["state"] == "stopped"
     finally:
         app.stop()
+
+
+def _key(app: TeleopApp, key: str) -> None:
+    """One key from a keyboard page, over the XR server's /ws as the page sends it."""
+    import asyncio
+
+    import aiohttp
+
+    from tests.teleop_app.conftest import run_async
+
+    async def press() -> None:
+        async with aiohttp.ClientSession() as s, s.ws_connect(
+                f"http://127.0.0.1:{app.cfg.xr_port}/ws?client=keyboard") as ws:
+            await ws.receive(timeout=5.0)  # the first status: connected
+            await ws.send_str(json.dumps({"v": 1, "type": "key", "key": key}))
+            await ws.receive(timeout=5.0)
+    run_async(asyncio.wait_for(press(), 15.0))
+
+
+@pytest.mark.parametrize("how", ["gizmo", "keyboard"])
+def test_take_over_by_the_gizmo_or_a_key_and_resume(app: TeleopApp, quick_run: Path,
+                                                    how: str) -> None:
+    """The dashboard's gizmo drag (the call its drag handler makes) and a keyboard page's
+    jog key take the arm from a running policy just as the clutch does: the policy stops
+    driving, the target goes where the operator put it and stays, until Resume."""
+    app.runner.start(RunConfig(quick_run))
+    wait_for(lambda: app.runner.policy_steps >= 5, 60.0, "5 policy steps")
+    if how == "gizmo":
+        goal = _commanded(app) + np.array([0.0, 0.0, 0.03])
+        app.loop.set_gizmo_target(goal)
+    else:
+        _key(app, "r")  # R: +z by 1 cm from where the target is
+    wait_for(lambda: app.runner.state == "operator", 2.0, f"the take-over by the {how}")
+    if how == "keyboard":  # a second press, from where the first one left the target
+        time.sleep(0.5)
+        goal = _commanded(app) + np.array([0.0, 0.0, 0.01])
+        _key(app, "r")
+    wait_for(lambda: np.linalg.norm(_commanded(app) - goal) < 2e-3, 5.0,
+             f"the target to go where the {how} put it")
+    steps = app.runner.policy_steps
+    time.sleep(1.0)
+    assert app.runner.policy_steps == steps, "the policy still drove after the take-over"
+    assert np.linalg.norm(_commanded(app) - goal) < 2e-3, (goal, _commanded(app))
+    app.runner.resume()
+    wait_for(lambda: app.runner.policy_steps >= steps + 5, 30.0, "policy steps again")
+    assert app.status()["source"] == "policy"
+    app.runner.stop()
+    assert app.runner.takeovers == 1
