@@ -30,11 +30,10 @@ from robograsp.http_guard import HostRule
 from robograsp.sim.robot_spec import load_robot_spec
 from robograsp.sim.scene import SceneConfig
 from teleop_app.cameras.base import CameraRig
-from teleop_app.cameras.sim import SimCameraRig
-from teleop_app.cameras.zenoh_rig import ZenohCameraRig
 from teleop_app.config import AppConfig
 from teleop_app.control.loop import ControlLoop, LoopConfig
 from teleop_app.control.process import LoopProcess
+from teleop_app.devices import DeviceContext, build_rig, build_robot
 from teleop_app.jobs.api import JobsAPI
 from teleop_app.jobs.manager import JobManager
 from teleop_app.perception.live_detector import LiveDetector
@@ -81,18 +80,13 @@ class TeleopApp:
         bus = cfg.bus_config()
         if cfg.uses_bus:
             self.bus = open_session(bus)
-        self.robot: SimRobot | ZenohRobot
-        if cfg.robot_kind == "zenoh" and self.bus is not None:
-            self.robot = ZenohRobot(spec, cfg.task, cfg.target, cfg.seed, scene, self.bus,
-                                    bus.keys, cfg.arm)
-        else:
-            self.robot = SimRobot(spec, cfg.task, cfg.target, cfg.seed, scene)
+        # The chosen kinds, built through the one factory (teleop_app/devices.py).
+        ctx = DeviceContext(spec, cfg.task, cfg.target, cfg.seed, scene, cfg.fps, self.bus,
+                            bus.keys if self.bus is not None else None, cfg.arm)
+        # Every app robot so far holds a twin (the scene, or a mirror of the arm node's).
+        self.robot: SimRobot | ZenohRobot = build_robot(cfg.robot_kind, ctx)  # type: ignore[assignment]
         self.robot.connect()
-        self.rig: CameraRig
-        if cfg.camera_kind == "zenoh" and self.bus is not None:
-            self.rig = ZenohCameraRig(self.robot, self.bus, bus.keys, cfg.fps)
-        else:
-            self.rig = SimCameraRig(self.robot, cfg.fps)
+        self.rig: CameraRig = build_rig(cfg.camera_kind, self.robot, ctx)
         self.xr = XRInput(on_button=self._on_xr_button)
         self.safety_config = SafetyConfig()
         loop_config = LoopConfig(rate_hz=cfg.control_hz, realtime_priority=cfg.loop_priority)

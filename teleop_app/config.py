@@ -10,11 +10,13 @@ from robograsp.bus.session import BusConfig
 from robograsp.errors import ConfigError, unknown_choice
 from robograsp.http_guard import HostRule
 from robograsp.tasks.registry import get_task
+from teleop_app.devices import camera_kinds, needs_bus, robot_kinds
 from teleop_app.security import check_token
 from teleop_app.server.certs import DEFAULT_CERT_DIR
 
-ROBOT_KINDS = ("sim", "zenoh")
-CAMERA_KINDS = ("sim", "zenoh")
+# The registered kinds (teleop_app/devices.py): what --robot and --cameras accept.
+ROBOT_KINDS = robot_kinds()
+CAMERA_KINDS = camera_kinds()
 
 
 @dataclass(frozen=True)
@@ -109,7 +111,7 @@ class AppConfig:
 
     @property
     def uses_bus(self) -> bool:
-        return "zenoh" in (self.robot_kind, self.camera_kind) or self.pose_from_bus
+        return needs_bus(self.robot_kind, self.camera_kind) or self.pose_from_bus
 
     @property
     def jobs_folder(self) -> Path:

@@ -30,12 +30,20 @@ class TwinHolder(Protocol):
 
 class CameraRig(abc.ABC):
     kind: ClassVar[str]
+    needs_bus: ClassVar[bool] = False  # the app opens its zenoh session for this kind
     registry: ClassVar[dict[str, type["CameraRig"]]] = {}
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
         if getattr(cls, "kind", None):
             CameraRig.registry[cls.kind] = cls
+
+    @classmethod
+    def create(cls, robot: Any, ctx: Any) -> "CameraRig":
+        """Build for `robot` (whose twin it renders or mirrors) from a
+        `teleop_app.devices.DeviceContext` (the factory's one signature); every
+        registered kind overrides it."""
+        raise NotImplementedError(f"{cls.__name__} cannot be built by the device factory")
 
     def __init__(self, fps: float) -> None:
         self.fps = fps

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import Any
 
 from robograsp.geometry import FloatArray
 from robograsp.sim.observe import Observation, observe
@@ -15,6 +16,10 @@ from teleop_app.timing import FixedRate
 
 class SimCameraRig(CameraRig):
     kind = "sim"
+
+    @classmethod
+    def create(cls, robot: Any, ctx: Any) -> SimCameraRig:
+        return cls(robot, ctx.fps)
 
     def __init__(self, robot: TwinHolder, fps: float = 10.0) -> None:
         super().__init__(fps)

@@ -41,6 +41,12 @@ STALE_AFTER = 1.0  # [s] without a frame: the camera shows as stale
 
 class ZenohCameraRig(CameraRig):
     kind = "zenoh"
+    needs_bus = True
+
+    @classmethod
+    def create(cls, robot: Any, ctx: Any) -> ZenohCameraRig:
+        bus, keys = ctx.require_bus("--cameras zenoh")
+        return cls(robot, bus, keys, ctx.fps)
 
     def __init__(self, robot: TwinHolder, session: zenoh.Session, keys: Keys,
                  fps: float = 10.0, cameras: tuple[str, ...] | None = None) -> None:

@@ -53,6 +53,7 @@ class Robot(abc.ABC):
     """An arm with a parallel gripper. Use as a context manager or connect()/disconnect()."""
 
     kind: ClassVar[str]
+    needs_bus: ClassVar[bool] = False  # the app opens its zenoh session for this kind
     registry: ClassVar[dict[str, type["Robot"]]] = {}
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
@@ -62,6 +63,12 @@ class Robot(abc.ABC):
 
     def __init__(self, spec: RobotSpec) -> None:
         self.spec = spec
+
+    @classmethod
+    def create(cls, ctx: Any) -> "Robot":
+        """Build from a `teleop_app.devices.DeviceContext` (the factory's one signature);
+        every registered kind overrides it (adapters such as the loop child's need not)."""
+        raise NotImplementedError(f"{cls.__name__} cannot be built by the device factory")
 
     def _checked_target(self, q: FloatArray) -> FloatArray:
         """A float64 copy of joint targets, or ConfigError if they are the wrong length or

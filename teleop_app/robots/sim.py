@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import TYPE_CHECKING
 
 from robograsp.geometry import FloatArray
 from robograsp.sim.realtime import RealtimeTwin
@@ -19,6 +20,9 @@ from robograsp.sim.twin import Twin
 from robograsp.tasks.registry import get_task
 from robograsp.tasks.seeding import placement_rng
 from teleop_app.robots.base import Robot, RobotState, requires_connection
+
+if TYPE_CHECKING:
+    from teleop_app.devices import DeviceContext
 
 PHYSICS_CHUNK = 0.004  # [s] of simulation per lock hold
 
@@ -35,6 +39,10 @@ class SimRobot(Robot):
         self._seed = seed
         self._episode = 0
         self.physics = RealtimeTwin(self._build(task, target), PHYSICS_CHUNK)
+
+    @classmethod
+    def create(cls, ctx: DeviceContext) -> SimRobot:
+        return cls(ctx.spec, ctx.task, ctx.target, ctx.seed, ctx.scene)
 
     @property
     def lock(self) -> threading.RLock:

@@ -37,6 +37,12 @@ NO_STATE = "no_state"
 
 class ZenohRobot(Robot):
     kind = "zenoh"
+    needs_bus = True
+
+    @classmethod
+    def create(cls, ctx: Any) -> ZenohRobot:
+        bus, keys = ctx.require_bus("--robot zenoh")
+        return cls(ctx.spec, ctx.task, ctx.target, ctx.seed, ctx.scene, bus, keys, ctx.arm)
 
     def __init__(self, spec: RobotSpec, task: str, target: str | None, seed: int,
                  scene: SceneConfig, session: zenoh.Session, keys: Keys,

@@ -27,16 +27,26 @@ def test_pose_stream_crosses_the_bus_validated() -> None:
         sub = PoseSubscriber(controller, keys, remote)
         echo = PoseSubscriber(bridge, keys, local)  # same process as the publisher
         pub = PosePublisher(bridge, keys)
-        time.sleep(0.5)  # let the subscriber's declaration reach the publisher
-        for seq in range(10):
+        # Until the subscriber's declaration reaches the publisher, frames go nowhere:
+        # send until one arrives (a bounded wait, not a guessed sleep).
+        deadline = time.monotonic() + 10.0
+        seq = 0
+        while remote.frames == 0:
+            assert time.monotonic() < deadline, "no frame crossed the bus in 10 s"
             pub(xr_frame(seq, [0.1, 1.2, -0.3], squeeze=1.0))
+            seq += 1
+            time.sleep(0.02)
+        time.sleep(0.1)  # the last of those in flight
+        first = remote.frames
+        for i in range(10):
+            pub(xr_frame(seq + i, [0.1, 1.2, -0.3], squeeze=1.0))
         pub("not json")
-        pub(xr_frame(10, [float("nan"), 1.2, -0.3]))
+        pub(xr_frame(seq + 10, [float("nan"), 1.2, -0.3]))
         deadline = time.monotonic() + 5.0
-        while remote.frames < 10 or sub.rejected < 2:
-            assert time.monotonic() < deadline, (remote.frames, sub.rejected)
+        while remote.frames < first + 10 or sub.rejected < 2:
+            assert time.monotonic() < deadline, (remote.frames - first, sub.rejected)
             time.sleep(0.01)
-        assert remote.latest().frame.seq == 9
+        assert remote.latest().frame.seq == seq + 9 and sub.rejected == 2
         assert local.frames == 0 and echo.rejected == 0
         sub.close(), echo.close(), pub.close()
     finally:
