@@ -37,6 +37,7 @@ from teleop_app.devices import DeviceContext, build_rig, build_robot
 from teleop_app.jobs.api import JobsAPI
 from teleop_app.jobs.manager import JobManager
 from teleop_app.perception.live_detector import LiveDetector
+from teleop_app.perception.overlay import camera_views
 from teleop_app.perception.prompt import PromptBox
 from teleop_app.policy_run.runner import PolicyRunner
 from teleop_app.recording.recorder import Recorder
@@ -49,6 +50,7 @@ from teleop_app.server import viser_gate
 from teleop_app.server.certs import ensure_certificate, lan_ip
 from teleop_app.server.dashboard_proxy import DashboardProxy
 from teleop_app.server.xr_server import XRServer, make_ssl_context
+from teleop_app.server.xr_video import XRVideo
 from teleop_app.teleop.keyboard import KEYMAP, KeyPress
 from teleop_app.teleop.operator import OperatorSeat
 from teleop_app.teleop.pose_bus import PosePublisher, PoseSubscriber
@@ -121,10 +123,15 @@ class TeleopApp:
         self.jobs = JobManager(cfg.jobs_folder, cfg.max_jobs, recordings=cfg.out,
                                data_roots=cfg.data_roots)
         self.hosts = HostRule(cfg.host, cfg.allow_hosts)  # who may call us by which name
+        # The cameras in the headset (/video), annotated as on the dashboard.
+        self.video = XRVideo(lambda snap: camera_views(
+            snap, self.live.latest() if self.live is not None else None,
+            self.robot.twin.task.class_names, self.session.prompt))
+        self.rig.add_listener(self.video.on_snapshot)
         self.xr_server = XRServer(cfg.host, cfg.xr_port, self.policy, self.xr, self.status,
                                   ssl_context, on_key=self._on_key, on_pose=self.pose_out,
-                                  routes=(JobsAPI(self.jobs).register,), seat=self.seat,
-                                  hosts=self.hosts)
+                                  routes=(JobsAPI(self.jobs).register, self.video.register),
+                                  seat=self.seat, hosts=self.hosts)
         # Closed-loop policy runs (policy_run/): one more source of the control loop.
         self.runner = PolicyRunner(self.session, self.loop, self.robot, self.rig, self.live)
         self.gc_pauses = GCPauses()
@@ -297,6 +304,7 @@ class TeleopApp:
             "safety_state": loop.safety_state,
             "pose_hz": round(self.xr.rate.rate(), 1),
             "xr_clients": self.xr_server.clients,
+            **self.video.status(),  # xr_video_fps, xr_video_age_ms_p50, xr_video_clients
             "control": self.seat.view(),
             "rejected_messages": self.xr_server.rejected + (
                 self.pose_in.rejected if self.pose_in is not None else 0),

@@ -5,8 +5,10 @@
   "use strict";
   const params = new URLSearchParams(location.search);
   const token = params.get("token");
-  const wsUrl = (location.protocol === "https:" ? "wss://" : "ws://") + location.host +
-    "/ws?client=headset" + (token ? "&token=" + encodeURIComponent(token) : "");
+  const wsBase = (location.protocol === "https:" ? "wss://" : "ws://") + location.host;
+  const tokenQuery = token ? "&token=" + encodeURIComponent(token) : "";
+  const wsUrl = wsBase + "/ws?client=headset" + tokenQuery;
+  const videoUrl = wsBase + "/video?client=headset" + tokenQuery;  // xr_video.js
   const button = document.getElementById("enter-vr");
   const statusEl = document.getElementById("status");
   const supportEl = document.getElementById("support");
@@ -66,6 +68,10 @@
     let space;
     try { space = await session.requestReferenceSpace("local-floor"); }
     catch (e) { space = await session.requestReferenceSpace("local"); }
+    // The camera panels: their own WebSocket, so the pose stream never waits on video.
+    let video = null;
+    try { video = new window.RoboGraspVideo(gl, videoUrl); }
+    catch (e) { supportEl.textContent = "camera panels unavailable: " + e; }
     button.textContent = "In VR";
     session.addEventListener("end", () => { button.textContent = "Enter VR"; });
 
@@ -93,7 +99,11 @@
       else if (appStatus.recording) gl.clearColor(0.45, 0.05, 0.05, 1);
       else if (appStatus.engaged) gl.clearColor(0.05, 0.35, 0.1, 1);
       else gl.clearColor(0.15, 0.15, 0.15, 1);
-      gl.clear(gl.COLOR_BUFFER_BIT);
+      gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
+      if (video) {
+        video.input(session, frame, space);
+        if (viewer) video.draw(viewer, layer);
+      }
     };
     session.requestAnimationFrame(onFrame);
   }

@@ -19,7 +19,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import viser
 
-from robograsp.detection.draw import draw_boxes
 from robograsp.errors import RoboGraspError
 from robograsp.tasks.registry import TASKS
 from teleop_app.dashboard.control_panel import ControlPanel
@@ -28,6 +27,7 @@ from teleop_app.dashboard.policy_panel import PolicyPanel
 from teleop_app.dashboard.prompt_view import PromptView
 from teleop_app.dashboard.replay import EpisodePlayer
 from teleop_app.dashboard.scene_view import TwinSceneView, add_workspace_box
+from teleop_app.perception.overlay import draw_detections
 from teleop_app.recording.session import OUTCOMES, RecordingSession
 from teleop_app.timing import FixedRate
 
@@ -297,13 +297,8 @@ class Dashboard:
             image = snapshot.images.get(camera)
             if image is None:
                 continue
-            if camera == "front":
-                if live is not None:  # the detector's boxes, with confidences
-                    image = draw_boxes(image, live.boxes, names, highlight=int(live.best[0])
-                                       if live.best[5] > 0 else None, confidence=True)
-                else:  # no detector: the twin's ground truth
-                    image = draw_boxes(image, snapshot.object_boxes, names,
-                                       highlight=int(snapshot.grasp_box[0]))
+            if camera == "front":  # what the headset's panel shows too (overlay.py)
+                image = draw_detections(image, snapshot, live, names)
                 image = self.prompt_view.show(
                     image, live.boxes if live is not None else snapshot.object_boxes)
                 image = self.policy_panel.overlay(image)

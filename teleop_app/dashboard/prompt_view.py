@@ -13,11 +13,11 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Protocol
 
-import cv2
 import numpy as np
 import viser
 
 from robograsp.errors import RoboGraspError
+from teleop_app.perception.overlay import draw_prompt
 from teleop_app.perception.prompt import FeedPlane, PromptBox, PromptError, ViewCamera, box_at
 
 if TYPE_CHECKING:
@@ -44,18 +44,6 @@ FEED_WXYZ = np.array([np.sqrt(0.5), -np.sqrt(0.5), 0.0, 0.0])  # image x -> +x, 
 METRES_PER_PX = 0.001
 VIEW_FOV = np.deg2rad(40.0)
 AIM_SHIFT = 0.15  # of the image width
-PROMPT_COLOUR = (255, 0, 255)
-
-
-def draw_prompt(image: np.ndarray, prompt: PromptBox | None) -> np.ndarray:
-    """A copy of `image` with the prompt box drawn (magenta), scaled to the image size."""
-    if prompt is None:
-        return image
-    out = np.ascontiguousarray(image).copy()
-    sx, sy = out.shape[1] / prompt.width, out.shape[0] / prompt.height
-    x0, y0, x1, y1 = prompt.x0 * sx, prompt.y0 * sy, prompt.x1 * sx, prompt.y1 * sy
-    cv2.rectangle(out, (round(x0), round(y0)), (round(x1) - 1, round(y1) - 1), PROMPT_COLOUR, 2)
-    return out
 
 
 class PromptView:

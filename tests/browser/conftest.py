@@ -80,12 +80,15 @@ class RunningApp:
 @pytest.fixture
 def teleop_app(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[RunningApp]:
     """The app on loopback with no token; parametrised "lan-token" (indirect=True): bound
-    to 0.0.0.0 with a token, as a lab runs it for a headset on the LAN."""
+    to 0.0.0.0 with a token, as a lab runs it for a headset on the LAN; "fps30": cameras
+    at 30 Hz."""
     from teleop_app.app import TeleopApp
     from teleop_app.config import AppConfig
 
     mode = getattr(request, "param", "loopback")
     lan = {"host": "0.0.0.0", "token": LAN_TOKEN} if mode == "lan-token" else {}
+    if mode == "fps30":  # cameras at 30 Hz (the headset panels' rate follows them)
+        lan = {"fps": 30.0}
     port, xr_port = _two_free_ports()
     cfg = AppConfig(sim=True, task="pick_big", xr_http=True, port=port, xr_port=xr_port,
                     out=tmp_path / "rec", cert_dir=tmp_path / "certs", **lan)

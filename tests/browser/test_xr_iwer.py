@@ -180,25 +180,75 @@ def test_thumbstick_click_calibrates_the_heading(teleop_app: Any, headset: Any) 
     page.evaluate("([y, w]) => window.__xrDevice.quaternion.set(0, y, 0, w)", [half, half])
     forward = (-0.08, 0.0, 0.0)  # the turned head's forward, in the XR frame
 
-    def displacement() -> np.ndarray:
+    def displacement(expected: np.ndarray, what: str) -> np.ndarray:
+        """Clutch, move the hand forward, wait for the arm to get there (a bounded wait,
+        not a settle that a loaded machine's pause can end early), release, hand back."""
         _button(page, "squeeze", 1.0)
         app.wait_for(lambda s: s["engaged"], timeout=5.0, what="the clutch to engage")
         start = _ee(_settle(app))
         _move(page, forward, 600)
-        moved = _ee(_settle(app)) - start
+        s = app.wait_for(lambda s: np.linalg.norm(_ee(s) - start - expected) < EE_TOL,
+                         timeout=5.0, what=f"the arm to move by {expected} m ({what})")
+        moved = _ee(s) - start
         _button(page, "squeeze", 0.0)
         app.wait_for(lambda s: not s["engaged"], timeout=5.0, what="the clutch to release")
         _move(page, tuple(-v for v in forward), 300)  # the hand back, clutch released
         return moved
 
-    before = displacement()
-    np.testing.assert_allclose(before, _xr_to_base(np.array(forward)), atol=EE_TOL)
-    assert abs(before[1]) > 0.06, f"uncalibrated, XR -x should move the arm along +y: {before}"
+    uncalibrated = _xr_to_base(np.array(forward))
+    assert uncalibrated[1] > 0.07  # the default mapping: XR -x is the base's +y
+    displacement(uncalibrated, "uncalibrated: along +y")
 
     _button(page, "thumbstick", 1.0)
     app.wait_for(lambda s: s["message"] == "headset calibrated", timeout=5.0,
                  what="the thumbstick click to calibrate the headset")
     _button(page, "thumbstick", 0.0)
-    after = displacement()
-    assert after[0] > 0.06 and abs(after[1]) < EE_TOL, (
-        f"calibrated facing the robot's +x, forward should move the arm along +x: {after}")
+    # Calibrated facing the robot's +x: the same hand motion now moves the arm along +x.
+    displacement(np.array([0.08, 0.0, 0.0]), "calibrated: along +x")
+
+
+def _video(page: Any) -> dict[str, Any]:
+    return page.evaluate("() => Object.assign({}, window.__xrVideo)")
+
+
+def _left(page: Any, name: str, value: float) -> None:
+    page.evaluate("([n, v]) => window.__xrDevice.controllers.left.updateButtonValue(n, v)",
+                  [name, value])
+
+
+@pytest.mark.parametrize("teleop_app", ["fps30"], indirect=True)
+def test_the_cameras_reach_the_headset_panels(teleop_app: Any, headset: Any) -> None:
+    """In VR the page receives both cameras on /video and draws them; /api/status reports
+    the rate and age the headset answered; the pose stream keeps its rate beside the video;
+    left X hides the panels (frames are still taken, none drawn) and shows them again."""
+    page, app = headset, teleop_app
+    deadline = time.monotonic() + 20.0
+    while _video(page)["drawn"] < 40:
+        assert time.monotonic() < deadline, f"frames drawn in the headset: {_video(page)}"
+        time.sleep(0.1)
+    v = _video(page)
+    width, height = app.app.rig.image_size("front")
+    assert v["sizes"]["front"] == [width, height] and "wrist" in v["sizes"], v
+    assert v["errors"] == 0, v
+    s = app.wait_for(lambda s: s["xr_video_clients"] == 1 and s["xr_video_fps"]
+                     and s["xr_video_age_ms_p50"] is not None, timeout=5.0,
+                     what="/api/status to report the headset video")
+    print(f"headset video: {s['xr_video_fps']} fps, age p50 {s['xr_video_age_ms_p50']} ms, "
+          f"pose stream {s['pose_hz']} Hz")
+    # A floor, not the figure (make bench measures that): frames keep coming, fresh.
+    assert s["xr_video_fps"] >= 5.0 and s["xr_video_age_ms_p50"] < 1000.0, s
+    assert s["pose_hz"] > 20, f"the pose stream slowed beside the video: {s}"
+
+    _left(page, "x-button", 1.0)
+    page.wait_for_function("!window.__xrVideo.visible", timeout=5_000)
+    _left(page, "x-button", 0.0)
+    hidden = _video(page)
+    time.sleep(1.0)
+    later = _video(page)
+    assert later["drawn"] == hidden["drawn"] and later["received"] > hidden["received"] + 3, (
+        hidden, later)
+    _left(page, "x-button", 1.0)
+    page.wait_for_function("window.__xrVideo.visible", timeout=5_000)
+    _left(page, "x-button", 0.0)
+    shown = _video(page)["drawn"]
+    page.wait_for_function(f"window.__xrVideo.drawn > {shown + 5}", timeout=10_000)

@@ -44,7 +44,8 @@ def test_every_path_needs_the_token_and_the_token_stays_out_of_the_logs(
         banner = app.log()
         token = re.search(r"\?token=([A-Za-z0-9_\-]+)", banner).group(1)  # type: ignore[union-attr]
         wrong = [token[:-1] + ("A" if token[-1] != "A" else "B"), token[:8], "x" * len(token)]
-        websockets = [f"ws://127.0.0.1:{app.xr_port}/ws", f"ws://127.0.0.1:{app.port}/"]
+        websockets = [f"ws://127.0.0.1:{app.xr_port}/ws", f"ws://127.0.0.1:{app.port}/",
+                      f"ws://127.0.0.1:{app.xr_port}/video"]
         for method, url, body in _paths(app):
             assert http_status(url, method=method, body=body) == 401, (method, url)
             for bad in wrong:

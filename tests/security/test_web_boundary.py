@@ -75,10 +75,11 @@ def test_a_foreign_origin_cannot_open_the_websockets_or_move_the_arm(app: Teleop
         assert run_async(_ws(f"ws://127.0.0.1:{xr}/ws?client=keyboard",
                              {"Origin": origin}, JOG)) == 403, origin
         assert run_async(_ws(f"ws://127.0.0.1:{dash}/", {"Origin": origin})) == 403, origin
+        assert run_async(_ws(f"ws://127.0.0.1:{xr}/video", {"Origin": origin})) == 403, origin
     time.sleep(0.5)  # what a jog would have moved by now
     np.testing.assert_allclose(_ee(app), before, atol=1e-3)
     assert app.status()["control"]["operator"] is None
-    assert app.status()["refused_requests"] >= 2 * len(foreign)  # shown to the operator
+    assert app.status()["refused_requests"] >= 3 * len(foreign)  # shown to the operator
     # The page's own origin still opens both.
     assert run_async(_ws(f"ws://127.0.0.1:{xr}/ws",
                          {"Origin": f"http://127.0.0.1:{xr}"})) == 101
@@ -101,6 +102,8 @@ def test_a_rebinding_host_reads_nothing(app: TeleopApp) -> None:
                              JOG)) == 403
         assert run_async(_ws(f"ws://127.0.0.1:{dash}/",
                              {"Host": host.format(port=dash)})) == 403
+        assert run_async(_ws(f"ws://127.0.0.1:{xr}/video",
+                             {"Host": host.format(port=xr)})) == 403  # no camera frames
     assert app.status()["control"]["operator"] is None
     # The names the operator uses still work.
     for host in ("localhost:{port}", "127.0.0.1:{port}", "[::1]:{port}"):

@@ -1,0 +1,161 @@
+// RoboGrasp headset page: the camera panels (front and wrist) inside the VR session.
+// Frames arrive on /video (teleop_app/server/xr_video.py): one frame set in flight at a
+// time, answered with {"type": "drawn", id} once drawn, so stale frames are skipped, never
+// queued, and the pose WebSocket never waits behind them. Plain WebGL2, no build step.
+// Left controller: X shows / hides the panels, the trigger places them in front of you.
+(() => {
+  "use strict";
+  const PANEL_W = 0.55;          // [m] width of one panel
+  const DISTANCE = 1.1;          // [m] in front of the head when placed
+  const DROP = 0.25;             // [m] below eye height
+  const GAP = 0.05;              // [m] between panels
+
+  const state = window.__xrVideo = {
+    received: 0, drawn: 0, visible: true, sizes: {}, lastId: 0, errors: 0,
+  };
+
+  function makeProgram(gl) {
+    const vs = `#version 300 es
+      in vec2 a_pos; uniform mat4 u_proj, u_view, u_model; out vec2 v_uv;
+      void main() { v_uv = vec2(a_pos.x * 0.5 + 0.5, 0.5 - a_pos.y * 0.5);
+                    gl_Position = u_proj * u_view * u_model * vec4(a_pos, 0.0, 1.0); }`;
+    const fs = `#version 300 es
+      precision mediump float; uniform sampler2D u_tex; in vec2 v_uv; out vec4 o;
+      void main() { o = texture(u_tex, v_uv); }`;
+    const program = gl.createProgram();
+    for (const [type, src] of [[gl.VERTEX_SHADER, vs], [gl.FRAGMENT_SHADER, fs]]) {
+      const shader = gl.createShader(type);
+      gl.shaderSource(shader, src);
+      gl.compileShader(shader);
+      if (!gl.getShaderParameter(shader, gl.COMPILE_STATUS)) throw new Error(gl.getShaderInfoLog(shader));
+      gl.attachShader(program, shader);
+    }
+    gl.linkProgram(program);
+    if (!gl.getProgramParameter(program, gl.LINK_STATUS)) throw new Error(gl.getProgramInfoLog(program));
+    return program;
+  }
+
+  // A column-major 4x4: yaw `yaw` about +y, then translate; scaled to (sx, sy).
+  function modelMatrix(x, y, z, yaw, sx, sy) {
+    const c = Math.cos(yaw), s = Math.sin(yaw);
+    return new Float32Array([c * sx, 0, -s * sx, 0, 0, sy, 0, 0, s, 0, c, 0, x, y, z, 1]);
+  }
+
+  window.RoboGraspVideo = class {
+    constructor(gl, url) {
+      this.gl = gl;
+      this.program = makeProgram(gl);
+      this.textures = {};   // camera -> {tex, w, h}
+      this.order = [];
+      this.pending = 0;     // id of a frame set uploaded, to answer once drawn
+      this.anchor = null;   // {x, y, z, yaw} of the panels' centre
+      this.buttons = {};
+      const vbo = gl.createBuffer();
+      gl.bindBuffer(gl.ARRAY_BUFFER, vbo);
+      gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-1, -1, 1, -1, -1, 1, 1, 1]), gl.STATIC_DRAW);
+      this.vao = gl.createVertexArray();
+      gl.bindVertexArray(this.vao);
+      const loc = gl.getAttribLocation(this.program, "a_pos");
+      gl.enableVertexAttribArray(loc);
+      gl.vertexAttribPointer(loc, 2, gl.FLOAT, false, 0, 0);
+      gl.bindVertexArray(null);
+      this.connect(url);
+    }
+
+    connect(url) {
+      const ws = this.ws = new WebSocket(url);
+      ws.binaryType = "arraybuffer";
+      ws.onmessage = (ev) => this.onFrames(ev.data).catch(() => { state.errors++; });
+      ws.onclose = () => setTimeout(() => this.connect(url), 1000);
+    }
+
+    async onFrames(buffer) {
+      const view = new DataView(buffer);
+      const headLen = view.getUint32(0);
+      const head = JSON.parse(new TextDecoder().decode(new Uint8Array(buffer, 4, headLen)));
+      let offset = 4 + headLen;
+      const bitmaps = [];
+      for (const [name, n, w, h] of head.cameras) {
+        const blob = new Blob([new Uint8Array(buffer, offset, n)], { type: "image/jpeg" });
+        offset += n;
+        bitmaps.push([name, await createImageBitmap(blob), w, h]);
+      }
+      const gl = this.gl;
+      for (const [name, bitmap, w, h] of bitmaps) {
+        let t = this.textures[name];
+        if (!t) {
+          t = this.textures[name] = { tex: gl.createTexture(), w, h };
+          this.order.push(name);
+        }
+        gl.bindTexture(gl.TEXTURE_2D, t.tex);
+        gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, bitmap);
+        gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR);
+        gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
+        gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE);
+        t.w = w; t.h = h;
+        state.sizes[name] = [bitmap.width, bitmap.height];
+        bitmap.close();
+      }
+      state.received++;
+      this.pending = head.id;
+    }
+
+    // The left controller: X toggles the panels, the trigger re-places them.
+    input(session, frame, space) {
+      for (const source of session.inputSources) {
+        if (source.handedness !== "left" || !source.gamepad) continue;
+        const b = source.gamepad.buttons;
+        const x = b[4] && b[4].value > 0.5, trigger = b[0] && b[0].value > 0.5;
+        if (x && !this.buttons.x) state.visible = !state.visible;
+        if (trigger && !this.buttons.trigger) this.anchor = null;
+        this.buttons = { x, trigger };
+      }
+    }
+
+    place(viewerTransform) {
+      const p = viewerTransform.position, q = viewerTransform.orientation;
+      // Heading only: forward (-z) turned by the head's yaw.
+      const yaw = Math.atan2(2 * (q.w * q.y + q.x * q.z), 1 - 2 * (q.y * q.y + q.x * q.x));
+      this.anchor = { x: p.x - Math.sin(yaw) * DISTANCE, y: p.y - DROP,
+                      z: p.z - Math.cos(yaw) * DISTANCE, yaw };
+    }
+
+    draw(viewer, layer) {
+      const gl = this.gl;
+      if (!this.anchor) this.place(viewer.transform);
+      if (state.visible && this.order.length) {
+        gl.useProgram(this.program);
+        gl.bindVertexArray(this.vao);
+        gl.enable(gl.DEPTH_TEST);
+        const a = this.anchor, n = this.order.length;
+        const total = n * PANEL_W + (n - 1) * GAP;
+        for (const view of viewer.views) {
+          const vp = layer.getViewport(view);
+          gl.viewport(vp.x, vp.y, vp.width, vp.height);
+          gl.uniformMatrix4fv(gl.getUniformLocation(this.program, "u_proj"), false, view.projectionMatrix);
+          gl.uniformMatrix4fv(gl.getUniformLocation(this.program, "u_view"), false, view.transform.inverse.matrix);
+          this.order.forEach((name, i) => {
+            const t = this.textures[name];
+            const off = -total / 2 + PANEL_W / 2 + i * (PANEL_W + GAP);  // along the panel row
+            const x = a.x + Math.cos(a.yaw) * off, z = a.z - Math.sin(a.yaw) * off;
+            const half = PANEL_W / 2;
+            gl.uniformMatrix4fv(gl.getUniformLocation(this.program, "u_model"), false,
+              modelMatrix(x, a.y, z, a.yaw, half, half * t.h / t.w));
+            gl.activeTexture(gl.TEXTURE0);
+            gl.bindTexture(gl.TEXTURE_2D, t.tex);
+            gl.drawArrays(gl.TRIANGLE_STRIP, 0, 4);
+          });
+        }
+        gl.bindVertexArray(null);
+      }
+      if (this.pending) {  // drawn (or hidden on purpose): the next frame set may come
+        if (state.visible) state.drawn++;
+        state.lastId = this.pending;
+        if (this.ws.readyState === WebSocket.OPEN) {
+          this.ws.send(JSON.stringify({ type: "drawn", id: this.pending }));
+        }
+        this.pending = 0;
+      }
+    }
+  };
+})();
