@@ -44,6 +44,7 @@ bench: install
 	$(PY) -m benchmarks.teleop
 	$(PY) -m benchmarks.bus
 	$(PY) -m benchmarks.dashboard_clients
+	$(PY) -m benchmarks.xr_video
 
 # 30 minutes of a lab session's load on the twin (tests/reliability/soak.py; not in CI).
 soak: install

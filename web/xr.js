@@ -69,9 +69,11 @@
     try { space = await session.requestReferenceSpace("local-floor"); }
     catch (e) { space = await session.requestReferenceSpace("local"); }
     // The camera panels: their own WebSocket, so the pose stream never waits on video.
-    let video = null;
-    try { video = new window.RoboGraspVideo(gl, videoUrl); }
-    catch (e) { supportEl.textContent = "camera panels unavailable: " + e; }
+    let video = null;  // ?video=0: no panels (make bench compares the pose stream without)
+    if (params.get("video") !== "0") {
+      try { video = new window.RoboGraspVideo(gl, videoUrl); }
+      catch (e) { supportEl.textContent = "camera panels unavailable: " + e; }
+    }
     button.textContent = "In VR";
     session.addEventListener("end", () => { button.textContent = "Enter VR"; });
 
