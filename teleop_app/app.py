@@ -281,6 +281,13 @@ class TeleopApp:
         elif action == "discard":
             self.session.discard()
 
+    def _prompt_json(self, names: tuple[str, ...]) -> dict[str, Any] | None:
+        prompt = self.session.prompt
+        if prompt is None:
+            return None
+        name = names[prompt.cls] if 0 <= prompt.cls < len(names) else None
+        return {**prompt.to_json(), "name": name}  # the headset's board shows the name
+
     # --- status -------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:
         state = self.robot.read_state()
@@ -344,8 +351,7 @@ class TeleopApp:
             "detector_hz": round(self.live.rate.rate(), 1) if self.live else None,
             "detector_box": [round(float(v), 4) for v in self.live.best_box()]
             if self.live else None,
-            "prompt": self.session.prompt.to_json() if self.session.prompt is not None
-            else None,
+            "prompt": self._prompt_json(twin.task.class_names),
             "policy_run": self.runner.status(),
             "time": time.time(),
         }

@@ -24,6 +24,7 @@
     ws.onopen = () => { statusEl.textContent = "connected"; };
     ws.onmessage = (ev) => {
       try { appStatus = JSON.parse(ev.data); } catch (e) { return; }
+      if (window.__xrPanels) window.__xrPanels.status(appStatus);  // the headset's board
       showControl(appStatus.control || {});
       statusEl.textContent =
         `connected  engaged=${appStatus.engaged}  recording=${appStatus.recording}\n` +
@@ -71,7 +72,7 @@
     // The camera panels: their own WebSocket, so the pose stream never waits on video.
     let video = null;  // ?video=0: no panels (make bench compares the pose stream without)
     if (params.get("video") !== "0") {
-      try { video = new window.RoboGraspVideo(gl, videoUrl); }
+      try { video = window.__xrPanels = new window.RoboGraspVideo(gl, videoUrl); }
       catch (e) { supportEl.textContent = "camera panels unavailable: " + e; }
     }
     button.textContent = "In VR";

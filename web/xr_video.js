@@ -1,4 +1,5 @@
-// RoboGrasp headset page: the camera panels (front and wrist) inside the VR session.
+// RoboGrasp headset page: the camera panels (front and wrist) and a status board (recording
+// and its timer, clutch, who controls, safety state, prompt) inside the VR session.
 // Frames arrive on /video (teleop_app/server/xr_video.py): one frame set in flight at a
 // time, answered with {"type": "drawn", id} once drawn, so stale frames are skipped, never
 // queued, and the pose WebSocket never waits behind them. Plain WebGL2, no build step.
@@ -10,9 +11,28 @@
   const DROP = 0.25;             // [m] below eye height
   const GAP = 0.05;              // [m] between panels
 
+  const HUD_W = 0.5;             // [m] width of the status board above the panels
+  const HUD_PX = [640, 256];     // its canvas: 5 lines of 34 px text, legible at 1.2 m
+
   const state = window.__xrVideo = {
     received: 0, drawn: 0, visible: true, sizes: {}, lastId: 0, errors: 0,
   };
+  const hudState = window.__xrHud = { lines: [], updates: 0 };
+
+  // The status board's lines from /ws status (the app's /api/status body).
+  function hudLines(s) {
+    const c = s.control || {};
+    const rec = s.recording ? `● REC ${(s.episode_seconds || 0).toFixed(1)} s` +
+      ` · ${s.frames || 0} frames` : (s.recorder_state || "idle");
+    const who = c.you ? "you control the robot" :
+      (c.operator ? `watching: ${c.operator} controls` : "nobody controls: move to take it");
+    const safety = `safety ${s.safety_state || "?"}` +
+      (s.rejected_jumps ? ` · ${s.rejected_jumps} jumps refused` : "") +
+      (s.rejected_messages ? ` · ${s.rejected_messages} bad msgs` : "");
+    const prompt = s.prompt ? `prompt: ${s.prompt.name || "class " + s.prompt.class}` :
+      `prompt: none · ${s.task || ""} / ${s.target || ""}`;
+    return [rec, s.engaged ? "clutch ENGAGED" : "clutch released", who, safety, prompt];
+  }
 
   function makeProgram(gl) {
     const vs = `#version 300 es
@@ -59,7 +79,28 @@
       gl.enableVertexAttribArray(loc);
       gl.vertexAttribPointer(loc, 2, gl.FLOAT, false, 0, 0);
       gl.bindVertexArray(null);
+      this.hud = { canvas: document.createElement("canvas"), tex: gl.createTexture(), dirty: false };
+      [this.hud.canvas.width, this.hud.canvas.height] = HUD_PX;
       this.connect(url);
+    }
+
+    // Called with each status the pose WebSocket brings (5 Hz).
+    status(s) {
+      const lines = hudLines(s);
+      if (lines.join("\n") === hudState.lines.join("\n")) return;
+      hudState.lines = lines;
+      hudState.updates++;
+      const ctx = this.hud.canvas.getContext("2d");
+      ctx.fillStyle = "rgba(20, 20, 20, 0.9)";
+      ctx.fillRect(0, 0, HUD_PX[0], HUD_PX[1]);
+      ctx.font = "bold 34px sans-serif";
+      ctx.textBaseline = "top";
+      lines.forEach((line, i) => {
+        ctx.fillStyle = i === 0 && s.recording ? "#ff4040" :
+          (i === 1 && s.engaged ? "#40ff70" : "#f0f0f0");
+        ctx.fillText(line, 16, 12 + i * 48);
+      });
+      this.hud.dirty = true;
     }
 
     connect(url) {
@@ -123,7 +164,16 @@
     draw(viewer, layer) {
       const gl = this.gl;
       if (!this.anchor) this.place(viewer.transform);
-      if (state.visible && this.order.length) {
+      if (this.hud.dirty) {
+        gl.bindTexture(gl.TEXTURE_2D, this.hud.tex);
+        gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, this.hud.canvas);
+        gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR);
+        gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
+        gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE);
+        this.hud.dirty = false;
+        this.hud.ready = true;
+      }
+      if (state.visible && (this.order.length || this.hud.ready)) {
         gl.useProgram(this.program);
         gl.bindVertexArray(this.vao);
         gl.enable(gl.DEPTH_TEST);
@@ -145,6 +195,16 @@
             gl.bindTexture(gl.TEXTURE_2D, t.tex);
             gl.drawArrays(gl.TRIANGLE_STRIP, 0, 4);
           });
+          if (this.hud.ready) {  // the status board, centred above the panels
+            const panelH = this.order.length ?
+              Math.max(...this.order.map((n) => PANEL_W * this.textures[n].h / this.textures[n].w)) : 0;
+            const hudH = HUD_W * HUD_PX[1] / HUD_PX[0];
+            gl.uniformMatrix4fv(gl.getUniformLocation(this.program, "u_model"), false,
+              modelMatrix(a.x, a.y + panelH / 2 + GAP + hudH / 2, a.z, a.yaw, HUD_W / 2, hudH / 2));
+            gl.activeTexture(gl.TEXTURE0);
+            gl.bindTexture(gl.TEXTURE_2D, this.hud.tex);
+            gl.drawArrays(gl.TRIANGLE_STRIP, 0, 4);
+          }
         }
         gl.bindVertexArray(null);
       }

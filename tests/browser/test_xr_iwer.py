@@ -252,3 +252,39 @@ def test_the_cameras_reach_the_headset_panels(teleop_app: Any, headset: Any) -> 
     _left(page, "x-button", 0.0)
     shown = _video(page)["drawn"]
     page.wait_for_function(f"window.__xrVideo.drawn > {shown + 5}", timeout=10_000)
+
+
+def _board(page: Any) -> list[str]:
+    return list(page.evaluate("() => window.__xrHud.lines"))
+
+
+def test_the_status_board_follows_the_app(teleop_app: Any, headset: Any) -> None:
+    """The board above the panels says what the operator must know without the page:
+    recording with its timer, the clutch, who controls, the safety state, the prompt."""
+    page, app = headset, teleop_app
+
+    def board_has(text: str, line: int) -> None:
+        page.wait_for_function(f"(window.__xrHud.lines[{line}] || '').includes({text!r})",
+                               timeout=10_000)
+
+    board_has("clutch released", 1)
+    board_has("prompt: none", 4)
+    _button(page, "squeeze", 1.0)
+    board_has("clutch ENGAGED", 1)
+    board_has("you control the robot", 2)
+    _button(page, "a-button", 1.0)  # A: start recording
+    _button(page, "a-button", 0.0)
+    board_has("REC", 0)
+    app.wait_for(lambda s: s["episode_seconds"] > 0.5, timeout=10.0, what="0.5 s recorded")
+    rec = _board(page)[0]
+    assert "\u25cf REC" in rec and " s" in rec and "frames" in rec, rec
+    _button(page, "a-button", 1.0)  # A again: stop and save
+    _button(page, "a-button", 0.0)
+    app.wait_for(lambda s: not s["recording"], timeout=10.0, what="the recording to stop")
+    page.wait_for_function("!(window.__xrHud.lines[0] || '').includes('REC')", timeout=10_000)
+    assert _board(page)[3].startswith("safety "), _board(page)
+    from robograsp.prompt import PromptBox  # the dashboard's Prompt panel sets it so
+
+    names = app.app.robot.twin.task.class_names
+    app.app.set_prompt(PromptBox.from_corners((40, 40), (120, 110), 0, 320, 240))
+    board_has(f"prompt: {names[0]}", 4)
