@@ -38,7 +38,7 @@ from teleop_app.jobs.api import JobsAPI
 from teleop_app.jobs.manager import JobManager
 from teleop_app.perception.live_detector import LiveDetector
 from teleop_app.perception.overlay import camera_views
-from teleop_app.perception.prompt import PromptBox
+from teleop_app.perception.prompt import PromptBox, prompt_at
 from teleop_app.policy_run.runner import PolicyRunner
 from teleop_app.recording.recorder import Recorder
 from teleop_app.recording.recovery import quarantine_abandoned
@@ -51,7 +51,7 @@ from teleop_app.server.certs import ensure_certificate, lan_ip
 from teleop_app.server.dashboard_proxy import DashboardProxy
 from teleop_app.server.xr_server import XRServer, make_ssl_context
 from teleop_app.server.xr_video import XRVideo
-from teleop_app.teleop.keyboard import KEYMAP, KeyPress
+from teleop_app.teleop.keyboard import KEYMAP, KeyPress, PointAt
 from teleop_app.teleop.operator import OperatorSeat
 from teleop_app.teleop.pose_bus import PosePublisher, PoseSubscriber
 from teleop_app.teleop.safety import SafetyConfig
@@ -131,7 +131,7 @@ class TeleopApp:
         self.xr_server = XRServer(cfg.host, cfg.xr_port, self.policy, self.xr, self.status,
                                   ssl_context, on_key=self._on_key, on_pose=self.pose_out,
                                   routes=(JobsAPI(self.jobs).register, self.video.register),
-                                  seat=self.seat, hosts=self.hosts)
+                                  seat=self.seat, hosts=self.hosts, on_point=self._on_point)
         # Closed-loop policy runs (policy_run/): one more source of the control loop.
         self.runner = PolicyRunner(self.session, self.loop, self.robot, self.rig, self.live)
         self.gc_pauses = GCPauses()
@@ -265,6 +265,26 @@ class TeleopApp:
                 self.session.notify(f"error: headset not calibrated: {exc}")
                 return
             self.session.notify("headset calibrated" if done else "no headset pose yet")
+
+    def _on_point(self, point: PointAt) -> None:
+        """The operator's ray hit the headset's front panel with the trigger pulled: the
+        detection under it becomes the prompt, as a click on the dashboard's feed does."""
+        snapshot = self.rig.latest()
+        if snapshot is None:
+            self.session.notify("prompt: no camera frame yet")
+            return
+        width, height = self.rig.image_size("front")
+        live = self.live.latest() if self.live is not None else None
+        boxes = live.boxes if live is not None else snapshot.object_boxes
+        u, v = point.x * width, point.y * height
+        prompt = prompt_at(boxes, u, v, width, height)
+        if prompt is None:
+            self.session.notify(f"prompt: no detection at pixel ({u:.0f}, {v:.0f})")
+            return
+        self.session.set_prompt(prompt)
+        names = self.robot.twin.task.class_names
+        name = names[prompt.cls] if 0 <= prompt.cls < len(names) else str(prompt.cls)
+        self.session.notify(f"prompt set from the headset: {name}")
 
     def _on_key(self, press: KeyPress) -> None:
         action, arg = KEYMAP[press.key]

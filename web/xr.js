@@ -72,7 +72,16 @@
     // The camera panels: their own WebSocket, so the pose stream never waits on video.
     let video = null;  // ?video=0: no panels (make bench compares the pose stream without)
     if (params.get("video") !== "0") {
-      try { video = window.__xrPanels = new window.RoboGraspVideo(gl, videoUrl); }
+      try {
+        video = window.__xrPanels = new window.RoboGraspVideo(gl, videoUrl);
+        // Pointing at a detection on the front panel: a prompt, on the pose WebSocket
+        // (the operator's only, like motion).
+        video.onPoint = (x, y) => {
+          if (ws && ws.readyState === WebSocket.OPEN) {
+            ws.send(JSON.stringify({ v: 1, type: "prompt_at", camera: "front", x, y }));
+          }
+        };
+      }
       catch (e) { supportEl.textContent = "camera panels unavailable: " + e; }
     }
     button.textContent = "In VR";

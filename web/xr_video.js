@@ -16,6 +16,8 @@
 
   const state = window.__xrVideo = {
     received: 0, drawn: 0, visible: true, sizes: {}, lastId: 0, errors: 0,
+    pointing: null, points: 0, ray: null,
+    panelPoint: (x, y) => (window.__xrPanels ? window.__xrPanels.panelPoint(x, y) : null),
   };
   const hudState = window.__xrHud = { lines: [], updates: 0 };
 
@@ -141,16 +143,73 @@
       this.pending = head.id;
     }
 
-    // The left controller: X toggles the panels, the trigger re-places them.
+    // The left controller: X toggles the panels, the trigger re-places them. The right
+    // controller's ray on the front panel, trigger pulled with the grip released (the
+    // clutch off), points at a detection: `onPoint(x, y)` (fractions of the image).
     input(session, frame, space) {
       for (const source of session.inputSources) {
-        if (source.handedness !== "left" || !source.gamepad) continue;
+        if (!source.gamepad) continue;
         const b = source.gamepad.buttons;
-        const x = b[4] && b[4].value > 0.5, trigger = b[0] && b[0].value > 0.5;
-        if (x && !this.buttons.x) state.visible = !state.visible;
-        if (trigger && !this.buttons.trigger) this.anchor = null;
-        this.buttons = { x, trigger };
+        const pressed = (i) => !!(b[i] && b[i].value > 0.5);
+        if (source.handedness === "left") {
+          const x = pressed(4), trigger = pressed(0);
+          if (x && !this.buttons.x) state.visible = !state.visible;
+          if (trigger && !this.buttons.trigger) this.anchor = null;
+          this.buttons.x = x; this.buttons.trigger = trigger;
+        } else if (source.handedness === "right" && source.targetRaySpace) {
+          const pose = frame.getPose(source.targetRaySpace, space);
+          const hit = pose ? this.hit(pose.transform) : null;
+          state.pointing = hit;
+          const pull = pressed(0) && !pressed(1);
+          if (pull && !this.buttons.point && hit && state.visible && this.onPoint) {
+            state.points = (state.points || 0) + 1;
+            this.onPoint(hit[0], hit[1]);
+          }
+          this.buttons.point = pull;
+        }
       }
+    }
+
+    // The front panel's centre, row axis and half sizes in the XR space.
+    panel(name) {
+      const a = this.anchor, t = this.textures[name];
+      if (!a || !t) return null;
+      const n = this.order.length, i = this.order.indexOf(name);
+      const total = n * PANEL_W + (n - 1) * GAP;
+      const off = -total / 2 + PANEL_W / 2 + i * (PANEL_W + GAP);
+      const right = [Math.cos(a.yaw), 0, -Math.sin(a.yaw)];
+      return { c: [a.x + right[0] * off, a.y, a.z + right[2] * off], right,
+               normal: [Math.sin(a.yaw), 0, Math.cos(a.yaw)],
+               hw: PANEL_W / 2, hh: PANEL_W / 2 * t.h / t.w };
+    }
+
+    // A world point of the front panel at image fractions (x, y) (tests aim with it).
+    panelPoint(x, y) {
+      const p = this.panel("front");
+      if (!p) return null;
+      const sx = (2 * x - 1) * p.hw, sy = (1 - 2 * y) * p.hh;
+      return [p.c[0] + p.right[0] * sx, p.c[1] + sy, p.c[2] + p.right[2] * sx];
+    }
+
+    // Where a ray (an XRRigidTransform looking along its -z) meets the front panel, as
+    // image fractions [x, y], or null.
+    hit(transform) {
+      const p = this.panel("front");
+      if (!p) return null;
+      const o = transform.position, q = transform.orientation;
+      // -z rotated by q.
+      const d = [-2 * (q.x * q.z + q.w * q.y), -2 * (q.y * q.z - q.w * q.x),
+                 -(1 - 2 * (q.x * q.x + q.y * q.y))];
+      state.ray = { o: [o.x, o.y, o.z], d };
+      const dn = d[0] * p.normal[0] + d[1] * p.normal[1] + d[2] * p.normal[2];
+      if (Math.abs(dn) < 1e-6) return null;
+      const w = [p.c[0] - o.x, p.c[1] - o.y, p.c[2] - o.z];
+      const t = (w[0] * p.normal[0] + w[1] * p.normal[1] + w[2] * p.normal[2]) / dn;
+      if (t <= 0) return null;
+      const h = [o.x + t * d[0] - p.c[0], o.y + t * d[1] - p.c[1], o.z + t * d[2] - p.c[2]];
+      const sx = (h[0] * p.right[0] + h[2] * p.right[2]) / p.hw, sy = h[1] / p.hh;
+      if (Math.abs(sx) > 1 || Math.abs(sy) > 1) return null;
+      return [(sx + 1) / 2, (1 - sy) / 2];
     }
 
     place(viewerTransform) {

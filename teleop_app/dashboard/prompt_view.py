@@ -18,7 +18,13 @@ import viser
 
 from robograsp.errors import RoboGraspError
 from teleop_app.perception.overlay import draw_prompt
-from teleop_app.perception.prompt import FeedPlane, PromptBox, PromptError, ViewCamera, box_at
+from teleop_app.perception.prompt import (
+    FeedPlane,
+    PromptBox,
+    PromptError,
+    ViewCamera,
+    prompt_at,
+)
 
 if TYPE_CHECKING:
     from robograsp.sim.twin import Twin
@@ -132,12 +138,11 @@ class PromptView:
         uv = self.plane.pixel(np.asarray(event.ray_origin), np.asarray(event.ray_direction))
         if uv is None:
             return
-        box = box_at(self._boxes, uv[0], uv[1], self.plane.width, self.plane.height)
-        if box is None:
+        prompt = prompt_at(self._boxes, uv[0], uv[1], self.plane.width, self.plane.height)
+        if prompt is None:
             self._note(f"no detection at pixel ({uv[0]:.0f}, {uv[1]:.0f})")
             return
-        self._guard(lambda: self._set(PromptBox.from_grasp_box(
-            box, self.plane.width, self.plane.height)))
+        self._guard(lambda: self._set(prompt))
 
     def _set(self, prompt: PromptBox | None) -> None:
         self.holder.set_prompt(prompt)

@@ -36,6 +36,15 @@ def box_at(boxes: np.ndarray, u: float, v: float, width: int, height: int) -> np
     return best
 
 
+def prompt_at(boxes: np.ndarray, u: float, v: float, width: int,
+              height: int) -> PromptBox | None:
+    """The prompt a click or a headset's ray at pixel (u, v) sets: the detection under it
+    (the smallest when several overlap), as the dashboard's Prompt panel and the headset
+    both adopt one; None when no detection is there."""
+    box = box_at(boxes, u, v, width, height)
+    return None if box is None else PromptBox.from_grasp_box(box, width, height)
+
+
 def _quat_matrix(wxyz: np.ndarray) -> np.ndarray:
     w, x, y, z = np.asarray(wxyz, dtype=np.float64) / np.linalg.norm(wxyz)
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],

@@ -29,7 +29,13 @@ from aiohttp import WSMsgType, web
 from robograsp.http_guard import HostRule, guard_middleware
 from teleop_app.security import AccessPolicy, token_redirect
 from teleop_app.server.background import BackgroundServer
-from teleop_app.teleop.keyboard import KeyPress, is_command_message, parse_key
+from teleop_app.teleop.keyboard import (
+    KeyPress,
+    PointAt,
+    is_command_message,
+    parse_key,
+    parse_point,
+)
 from teleop_app.teleop.operator import Client, OperatorSeat
 from teleop_app.teleop.xr_input import XRInput
 from teleop_app.teleop.xr_messages import MAX_MESSAGE_BYTES, XRMessageError, parse_xr_frame
@@ -41,6 +47,7 @@ PUBLIC_PREFIX = "/static/"
 
 StatusProvider = Callable[[], dict[str, Any]]
 KeyHandler = Callable[[KeyPress], None]
+PointHandler = Callable[[PointAt], None]
 PoseForwarder = Callable[[str | bytes], None]
 RouteHook = Callable[[web.Application], None]
 
@@ -51,11 +58,12 @@ class XRServer:
                  on_key: KeyHandler | None = None, web_dir: Path = WEB_DIR,
                  on_pose: PoseForwarder | None = None,
                  routes: tuple[RouteHook, ...] = (), seat: OperatorSeat | None = None,
-                 hosts: HostRule | None = None) -> None:
+                 hosts: HostRule | None = None, on_point: PointHandler | None = None) -> None:
         """on_pose: called with each valid pose message from the operator (the zenoh bus);
         routes: hooks that add more API routes (behind the same token check); seat: who
         may control (a private one when not given); hosts: the Host names to answer to
-        (default: loopback names and `host`)."""
+        (default: loopback names and `host`); on_point: the operator's headset pointed
+        at its front-camera panel and pulled the trigger (a prompt)."""
         self.hosts = hosts if hosts is not None else HostRule(host)
         self.refused = 0  # requests the browser rules (http_guard) turned away
         self.seat = seat if seat is not None else OperatorSeat()
@@ -66,6 +74,7 @@ class XRServer:
         self.status = status
         self.on_key = on_key
         self.on_pose = on_pose
+        self.on_point = on_point
         self.routes = routes
         self.ssl_context = ssl_context
         self.web_dir = web_dir
@@ -139,6 +148,10 @@ class XRServer:
         command = is_command_message(data)
         if command is not None and command["type"] == "take_control":
             self.seat.take(client_id)
+        elif command is not None and command["type"] == "prompt_at":
+            point = parse_point(command)
+            if self.on_point is not None and self.seat.allows(client_id):
+                self.on_point(point)
         elif command is not None:
             key = parse_key(command)
             if self.on_key is not None and self.seat.allows(client_id):

@@ -40,9 +40,36 @@ def parse_key(msg: dict[str, object]) -> KeyPress:
     return KeyPress(key)
 
 
-# Short messages that are not XR frames: a key press, or {"v": 1, "type": "take_control"}
-# (teleop_app/teleop/operator.py).
-COMMAND_TYPES = ("key", "take_control")
+# Short messages that are not XR frames: a key press, {"v": 1, "type": "take_control"}
+# (teleop_app/teleop/operator.py), or a headset's pointing at its front-camera panel,
+# {"v": 1, "type": "prompt_at", "camera": "front", "x": 0..1, "y": 0..1}.
+COMMAND_TYPES = ("key", "take_control", "prompt_at")
+
+
+@dataclass(frozen=True)
+class PointAt:
+    """Where on a camera image the headset's ray hit: x, y as fractions of the width and
+    height from the top-left corner."""
+
+    camera: str
+    x: float
+    y: float
+
+
+def parse_point(msg: dict[str, object]) -> PointAt:
+    """Validate an already-decoded {"type": "prompt_at"} message."""
+    if msg.get("v") != VERSION:
+        raise XRMessageError(f"unsupported version {msg.get('v')!r}")
+    if msg.get("camera") != "front":
+        raise XRMessageError("prompt_at: camera must be 'front'")
+    values = []
+    for key in ("x", "y"):
+        value = msg.get(key)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                0.0 <= float(value) <= 1.0):
+            raise XRMessageError(f"prompt_at: {key} must be a number in [0, 1]")
+        values.append(float(value))
+    return PointAt("front", values[0], values[1])
 
 
 def is_command_message(raw: str | bytes) -> dict[str, object] | None:

@@ -81,7 +81,7 @@ class RunningApp:
 def teleop_app(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[RunningApp]:
     """The app on loopback with no token; parametrised "lan-token" (indirect=True): bound
     to 0.0.0.0 with a token, as a lab runs it for a headset on the LAN; "fps30": cameras
-    at 30 Hz."""
+    at 30 Hz; "goods": the prompted PickGoods task."""
     from teleop_app.app import TeleopApp
     from teleop_app.config import AppConfig
 
@@ -89,8 +89,9 @@ def teleop_app(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Runni
     lan = {"host": "0.0.0.0", "token": LAN_TOKEN} if mode == "lan-token" else {}
     if mode == "fps30":  # cameras at 30 Hz (the headset panels' rate follows them)
         lan = {"fps": 30.0}
+    task = "pick_goods" if mode == "goods" else "pick_big"  # "goods": the prompted task
     port, xr_port = _two_free_ports()
-    cfg = AppConfig(sim=True, task="pick_big", xr_http=True, port=port, xr_port=xr_port,
+    cfg = AppConfig(sim=True, task=task, xr_http=True, port=port, xr_port=xr_port,
                     out=tmp_path / "rec", cert_dir=tmp_path / "certs", **lan)
     app = TeleopApp(cfg)
     try:

@@ -288,3 +288,51 @@ def test_the_status_board_follows_the_app(teleop_app: Any, headset: Any) -> None
     names = app.app.robot.twin.task.class_names
     app.app.set_prompt(PromptBox.from_corners((40, 40), (120, 110), 0, 320, 240))
     board_has(f"prompt: {names[0]}", 4)
+
+
+AIM_RIGHT = """
+([tx, ty, tz]) => {
+  // Turn the right controller so that its ray (as the page computes it) points at T.
+  const c = window.__xrDevice.controllers.right, r = window.__xrVideo.ray;
+  const norm = (v) => { const n = Math.hypot(...v); return v.map((x) => x / n); };
+  const a = norm(r.d), b = norm([tx - r.o[0], ty - r.o[1], tz - r.o[2]]);
+  const cr = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+  const [x1, y1, z1, w1] = norm([...cr, 1 + a[0] * b[0] + a[1] * b[1] + a[2] * b[2]]);
+  const q = c.quaternion, x2 = q.x, y2 = q.y, z2 = q.z, w2 = q.w;
+  c.quaternion.set(w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2, w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                   w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2, w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2);
+}
+"""
+
+
+@pytest.mark.parametrize("teleop_app", ["goods"], indirect=True)
+def test_pointing_at_an_item_on_the_front_panel_sets_the_prompt(teleop_app: Any,
+                                                                headset: Any) -> None:
+    """PickGoods: the right controller's ray on an item in the front panel, trigger pulled
+    with the grip released, makes that item's box the prompt (in /api/status), whichever
+    item the scene's target is."""
+    page, app = headset, teleop_app
+    page.wait_for_function("window.__xrVideo.drawn >= 3 && window.__xrVideo.ray",
+                           timeout=20_000)
+    twin = app.app.robot.twin
+    names = list(twin.task.class_names)
+    boxes = app.app.rig.latest().object_boxes
+    item = next(b for b in boxes if b[5] > 0 and names[int(b[0])] != twin.target)
+    cx, cy = float(item[1]), float(item[2])
+    point = page.evaluate("([x, y]) => window.__xrVideo.panelPoint(x, y)", [cx, cy])
+    assert point is not None
+    for _ in range(4):  # the ray's origin moves as the controller turns: a few passes
+        page.evaluate(AIM_RIGHT, point)
+        time.sleep(0.15)
+    pointing = page.evaluate("() => window.__xrVideo.pointing")
+    assert pointing is not None and abs(pointing[0] - cx) < 0.02 and abs(pointing[1] - cy) < 0.02, (
+        pointing, (cx, cy))
+    assert app.status()["prompt"] is None
+    _button(page, "trigger", 1.0)
+    time.sleep(0.2)
+    _button(page, "trigger", 0.0)
+    s = app.wait_for(lambda s: s["prompt"] is not None, timeout=5.0,
+                     what="the pointed item to become the prompt")
+    assert s["prompt"]["name"] == names[int(item[0])] != twin.target, s["prompt"]
+    np.testing.assert_allclose(s["prompt"]["grasp_box"][1:5], item[1:5], atol=0.01)
+    assert s["message"] == f"prompt set from the headset: {names[int(item[0])]}", s["message"]

@@ -73,3 +73,52 @@ def test_frame_sets_come_one_at_a_time_and_bad_answers_end_the_stream(app: Teleo
     time.sleep(0.2)
     after = app.status()
     assert after["xr_video_clients"] == 0 and after["xr_video_fps"] is None, after
+
+
+def test_prompt_at_from_the_operator_only_and_malformed_ones_refused(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The headset's pointing message, as a hostile or a watching client sends it: bad
+    fields are refused and counted, a watcher's is ignored, the operator's sets the prompt
+    to the item under the point."""
+    from tests.teleop_app.conftest import start_app
+
+    app = start_app(tmp_path, task="pick_goods")
+    try:
+        url = f"http://127.0.0.1:{app.cfg.xr_port}/ws?client=headset"
+        for _ in range(100):
+            if app.rig.latest() is not None:
+                break
+            time.sleep(0.05)
+        names = list(app.robot.twin.task.class_names)
+        item = next(b for b in app.rig.latest().object_boxes if b[5] > 0)
+
+        def point(x: Any, y: Any, **extra: Any) -> str:
+            return json.dumps({"v": 1, "type": "prompt_at", "camera": "front", "x": x, "y": y,
+                               **extra})
+
+        bad = [point(1.5, 0.5), point(0.5, -0.1), point("0.5", 0.5), point(True, 0.5),
+               point(0.5, None), json.dumps({"v": 1, "type": "prompt_at", "camera": "wrist",
+                                             "x": 0.5, "y": 0.5}),
+               json.dumps({"v": 2, "type": "prompt_at", "camera": "front", "x": 0.5,
+                           "y": 0.5}), '{"v": 1, "type": "prompt_at", "x": NaN, "y": 0.5}']
+        take = json.dumps({"v": 1, "type": "take_control"})
+
+        async def scenario() -> None:
+            async with aiohttp.ClientSession() as s:
+                async with s.ws_connect(url) as operator, s.ws_connect(url) as watcher:
+                    await operator.send_str(take)
+                    await asyncio.sleep(0.3)
+                    for msg in bad:
+                        await operator.send_str(msg)
+                    await watcher.send_str(point(float(item[1]), float(item[2])))
+                    await asyncio.sleep(0.5)
+                    assert app.status()["prompt"] is None, "a watcher set the prompt"
+                    await operator.send_str(point(float(item[1]), float(item[2])))
+                    await asyncio.sleep(0.5)
+
+        before = app.status()["rejected_messages"]
+        run_async(asyncio.wait_for(scenario(), 30.0))
+        s = app.status()
+        assert s["rejected_messages"] - before == len(bad), s["rejected_messages"]
+        assert s["prompt"] is not None and s["prompt"]["name"] == names[int(item[0])], s
+    finally:
+        app.stop()
