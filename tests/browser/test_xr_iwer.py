@@ -53,15 +53,16 @@ def _xr_to_base(d_xr: np.ndarray) -> np.ndarray:
     return XR_TO_BASE @ d_xr
 
 
-@pytest.fixture
-def headset(teleop_app: Any, browser: Any, iwer_js: str) -> Any:
-    """The headset page, in VR, streaming poses; yields the Playwright page."""
+def _open_headset(teleop_app: Any, browser: Any, iwer_js: str, video: bool) -> Any:
     context = browser.new_context()
     page = context.new_page()
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))
     page.add_init_script(script=iwer_js + "\n;" + INSTALL_IWER)
-    page.goto(teleop_app.headset_url)
+    url = teleop_app.headset_url
+    if not video:
+        url += ("&" if "?" in url else "?") + "video=0"
+    page.goto(url)
     assert page.evaluate("window.isSecureContext"), "localhost over http must be secure"
     enter = page.locator("#enter-vr")
     enter.wait_for(state="visible")
@@ -71,6 +72,26 @@ def headset(teleop_app: Any, browser: Any, iwer_js: str) -> Any:
                            timeout=10_000)
     teleop_app.wait_for(lambda s: s["xr_clients"] >= 1 and s["pose_hz"] > 20, timeout=15.0,
                         what="the headset to connect and stream at > 20 Hz")
+    return page, context, errors
+
+
+@pytest.fixture
+def headset(teleop_app: Any, browser: Any, iwer_js: str) -> Any:
+    """The headset page, in VR, streaming poses, without the camera panels (`?video=0`):
+    in software WebGL (SwiftShader) the panels' per-eye drawing costs the page CPU that a
+    headset's GPU does not, and these tests are about the pose stream. Yields the page."""
+    page, context, errors = _open_headset(teleop_app, browser, iwer_js, video=False)
+    try:
+        yield page
+    finally:
+        context.close()
+        assert not errors, f"errors on the headset page: {errors}"
+
+
+@pytest.fixture
+def headset_video(teleop_app: Any, browser: Any, iwer_js: str) -> Any:
+    """The headset page in VR with its camera panels and status board."""
+    page, context, errors = _open_headset(teleop_app, browser, iwer_js, video=True)
     try:
         yield page
     finally:
@@ -217,11 +238,11 @@ def _left(page: Any, name: str, value: float) -> None:
 
 
 @pytest.mark.parametrize("teleop_app", ["fps30"], indirect=True)
-def test_the_cameras_reach_the_headset_panels(teleop_app: Any, headset: Any) -> None:
+def test_the_cameras_reach_the_headset_panels(teleop_app: Any, headset_video: Any) -> None:
     """In VR the page receives both cameras on /video and draws them; /api/status reports
     the rate and age the headset answered; the pose stream keeps its rate beside the video;
     left X hides the panels (frames are still taken, none drawn) and shows them again."""
-    page, app = headset, teleop_app
+    page, app = headset_video, teleop_app
     deadline = time.monotonic() + 20.0
     while _video(page)["drawn"] < 40:
         assert time.monotonic() < deadline, f"frames drawn in the headset: {_video(page)}"
@@ -258,10 +279,10 @@ def _board(page: Any) -> list[str]:
     return list(page.evaluate("() => window.__xrHud.lines"))
 
 
-def test_the_status_board_follows_the_app(teleop_app: Any, headset: Any) -> None:
+def test_the_status_board_follows_the_app(teleop_app: Any, headset_video: Any) -> None:
     """The board above the panels says what the operator must know without the page:
     recording with its timer, the clutch, who controls, the safety state, the prompt."""
-    page, app = headset, teleop_app
+    page, app = headset_video, teleop_app
 
     def board_has(text: str, line: int) -> None:
         page.wait_for_function(f"(window.__xrHud.lines[{line}] || '').includes({text!r})",
@@ -307,11 +328,11 @@ AIM_RIGHT = """
 
 @pytest.mark.parametrize("teleop_app", ["goods"], indirect=True)
 def test_pointing_at_an_item_on_the_front_panel_sets_the_prompt(teleop_app: Any,
-                                                                headset: Any) -> None:
+                                                                headset_video: Any) -> None:
     """PickGoods: the right controller's ray on an item in the front panel, trigger pulled
     with the grip released, makes that item's box the prompt (in /api/status), whichever
     item the scene's target is."""
-    page, app = headset, teleop_app
+    page, app = headset_video, teleop_app
     page.wait_for_function("window.__xrVideo.drawn >= 3 && window.__xrVideo.ray",
                            timeout=20_000)
     twin = app.app.robot.twin

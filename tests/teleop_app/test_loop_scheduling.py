@@ -21,6 +21,7 @@ def test_out_of_range_priorities_are_refused_naming_the_option() -> None:
 
 def test_set_realtime_reports_what_the_thread_runs_under() -> None:
     assert set_realtime(0) == "normal"
+    here = os.sched_getscheduler(0)
     box: list[str] = []
     # On a thread of its own: the policy sticks to the thread that asked for it.
     worker = threading.Thread(target=lambda: box.append(set_realtime(5)))
@@ -28,7 +29,7 @@ def test_set_realtime_reports_what_the_thread_runs_under() -> None:
     worker.join()
     got = box[0]
     if got == "SCHED_FIFO 5":
-        assert os.sched_getscheduler(0) != os.SCHED_FIFO  # this thread is untouched
+        assert os.sched_getscheduler(0) == here  # this thread is untouched
     else:
         assert got.startswith("normal (SCHED_FIFO 5 refused") and "CAP_SYS_NICE" in got
 
