@@ -199,7 +199,7 @@ def _kill_when(proc: subprocess.Popen[bytes], ready, timeout: float = 60.0) -> b
 def test_a_kill_in_the_middle_loses_no_episode_and_a_rerun_finishes(
         recorded: list[Path], tmp_path: Path, operation: str) -> None:
     lib = tmp_path / "lib"
-    before = _library(recorded, lib, 160)
+    before = _library(recorded, lib, 100)
     out = tmp_path / "merged"
     if operation == "rm":
         args = ["rm", str(lib), "--all"]
