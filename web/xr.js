@@ -65,6 +65,7 @@
       { optionalFeatures: ["local-floor"] });
     const canvas = document.createElement("canvas");
     const gl = canvas.getContext("webgl2", { xrCompatible: true });
+    window.__xrCanvas = canvas;  // what the session renders into (emulator screenshots)
     session.updateRenderState({ baseLayer: new XRWebGLLayer(session, gl) });
     let space;
     try { space = await session.requestReferenceSpace("local-floor"); }

@@ -32,7 +32,7 @@
       (s.rejected_jumps ? ` · ${s.rejected_jumps} jumps refused` : "") +
       (s.rejected_messages ? ` · ${s.rejected_messages} bad msgs` : "");
     const prompt = s.prompt ? `prompt: ${s.prompt.name || "class " + s.prompt.class}` :
-      `prompt: none · ${s.task || ""} / ${s.target || ""}`;
+      `prompt: none · target ${s.target || "?"}`;
     return [rec, s.engaged ? "clutch ENGAGED" : "clutch released", who, safety, prompt];
   }
 
@@ -93,11 +93,16 @@
       hudState.lines = lines;
       hudState.updates++;
       const ctx = this.hud.canvas.getContext("2d");
-      ctx.fillStyle = "rgba(20, 20, 20, 0.9)";
+      ctx.fillStyle = "rgb(20, 20, 20)";  // opaque: nothing of the last text shows through
       ctx.fillRect(0, 0, HUD_PX[0], HUD_PX[1]);
-      ctx.font = "bold 34px sans-serif";
       ctx.textBaseline = "top";
       lines.forEach((line, i) => {
+        let size = 34;  // shrink a long line to fit rather than cut it off
+        ctx.font = `bold ${size}px sans-serif`;
+        while (size > 16 && ctx.measureText(line).width > HUD_PX[0] - 32) {
+          size -= 2;
+          ctx.font = `bold ${size}px sans-serif`;
+        }
         ctx.fillStyle = i === 0 && s.recording ? "#ff4040" :
           (i === 1 && s.engaged ? "#40ff70" : "#f0f0f0");
         ctx.fillText(line, 16, 12 + i * 48);
