@@ -139,14 +139,17 @@ def _info(path: Path) -> _Info:
 
 
 def select(root: Path, selection: Selection) -> list[Path]:
-    """The episodes under `root` that the selection picks. Every episode is read first:
-    an unreadable one is an EpisodeError naming it (nothing has moved yet). A --file that
-    names no episode here is a ConfigError."""
+    """The episodes under `root` that the selection picks. Every candidate (all of them,
+    or those named by --file) is read first: an unreadable one is an EpisodeError naming it
+    (nothing has moved yet). A --file that names no episode here is a ConfigError."""
     root = Path(root)
     if not root.is_dir():
         raise ConfigError(f"{str(root)!r} is not a folder of episodes")
     paths = episode_files(root)
-    picked = [p for p in paths if selection.matches(p, _info(p))]
+    # Named files first: only episodes the names leave in the running are opened.
+    named = [p for p in paths if not selection.files
+             or any(_names_file(f, p) for f in selection.files)]
+    picked = [p for p in named if selection.matches(p, _info(p))]
     for given in selection.files:
         if not any(_names_file(given, p) for p in paths):
             raise ConfigError(f"--file {given!r}: no such episode under {str(root)!r}")
@@ -190,6 +193,8 @@ def _link_or_copy(src: Path, dst: Path) -> None:
 def move_file(src: Path, dst: Path) -> bool:
     """Move one episode, never overwriting. True if it moved; False if an interrupted
     earlier run had already put it there (then the leftover source name is removed)."""
+    if os.path.abspath(src) == os.path.abspath(dst):
+        raise ConfigError(f"{src} would move onto itself: nothing moved")
     if dst.exists():
         if src.exists() and os.path.samefile(src, dst):
             src.unlink()  # the link was made, the unlink was not: finish
@@ -246,6 +251,8 @@ def move(src_root: Path, dst_root: Path, selection: Selection,
     A name already in `dst_root` is refused before anything moves, unless it is the same
     file (an interrupted earlier run), which is finished."""
     src_root, dst_root = Path(src_root), Path(dst_root)
+    if dst_root.exists() and src_root.exists() and os.path.samefile(src_root, dst_root):
+        raise ConfigError(f"mv: {str(src_root)!r} and {str(dst_root)!r} are the same folder")
     picked = select(src_root, selection)
     names: dict[str, Path] = {}
     for p in picked:

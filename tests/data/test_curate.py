@@ -134,6 +134,10 @@ def test_mv_and_merge_refuse_name_clashes_before_anything_moves(
     assert merged == {**in_a, f"renamed_{clash}": in_b[clash]}
     assert {p.name: _sha(p) for p in episode_files(a)} == in_a  # sources untouched
     assert _cli("merge", str(a), "--out", str(out)) == 2  # never into an existing folder
+    # Moving a folder onto itself would unlink the only name of each episode: refused.
+    assert _cli("mv", str(a), str(a), "--all") == 2
+    assert _cli("mv", str(a), str(a / "."), "--all") == 2
+    assert {p.name: _sha(p) for p in episode_files(a)} == in_a
 
 
 def test_split_by_target_and_into_train_and_val(recorded: list[Path], tmp_path: Path) -> None:
