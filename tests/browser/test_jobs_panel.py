@@ -26,9 +26,7 @@ def _wait(predicate: Any, timeout: float, what: str) -> Any:
         time.sleep(0.2)
 
 
-# Token mode through the proxy in a real browser is covered by test_dashboard.py's
-# lan-token case and tests/security; the panel's flow itself is the same in both modes.
-@pytest.mark.parametrize("teleop_app", ["lan-token"], indirect=True)
+@pytest.mark.parametrize("teleop_app", ["loopback", "lan-token"], indirect=True)
 def test_train_and_cancel_from_the_jobs_panel(teleop_app: Any, browser: Any) -> None:
     app = teleop_app.app
     collect(CollectConfig(task="pick_big", episodes=2, out=teleop_app.out, seed=3),
