@@ -13,6 +13,7 @@ from robograsp.control.ik import IKController
 from robograsp.geometry import Pose, rotation_angle
 from robograsp.sim.robot_spec import RobotSpec
 from robograsp.tasks.registry import get_task
+from robograsp.tasks.seeding import draw_scene
 
 
 def bench_ik(robot: RobotSpec, sizes: Sizes) -> BenchResult:
@@ -39,7 +40,7 @@ def bench_ik(robot: RobotSpec, sizes: Sizes) -> BenchResult:
                 return Pose.make(center + radius * np.array([np.cos(a), np.sin(a), 0.0]),
                                  robot.tool_down)
 
-            twin.reset(get_task("pick_cup").placement("grey_mug", 0, np.random.default_rng(0)))
+            twin.reset(draw_scene(get_task("pick_cup"), "demo", 0, 0, "grey_mug").placement)
             controller = EEController(twin, ik)  # re-seeds the IK from the twin's arm
             controller.run(target_at(0.0).pos, 0.0, 2.5)  # get onto the circle and settle
             settled_mm = float(np.linalg.norm(twin.ee_pose().pos - target_at(0.0).pos)) * 1e3

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from benchmarks.common import BenchResult, Sizes, make_twin, table
 from robograsp.control.ee_controller import EEController
 from robograsp.control.ik import IKController
@@ -17,6 +15,7 @@ from robograsp.sim.robot_spec import RobotSpec
 from robograsp.sim.scene import SceneConfig
 from robograsp.tasks.metrics import SuccessMonitor
 from robograsp.tasks.registry import get_task
+from robograsp.tasks.seeding import draw_scene
 
 
 def bench_physics(robot: RobotSpec, sizes: Sizes) -> BenchResult:
@@ -51,9 +50,9 @@ def bench_physics(robot: RobotSpec, sizes: Sizes) -> BenchResult:
         successes = 0
         try:
             for ep in range(sizes.physics_episodes):
-                rng = np.random.default_rng([0, ep])
-                n_layouts = len(task.target(target).layouts)
-                twin.reset(task.placement(target, ep % n_layouts, rng))
+                draw = draw_scene(task, "demo", 0, ep, target)
+                rng = draw.rng
+                twin.reset(draw.placement)
                 controller = EEController(twin, ik)
                 expert = ScriptedExpert(twin, target, rng, twin.ee_pose().pos)
                 success = SuccessMonitor(twin, target)

@@ -16,7 +16,8 @@ import numpy as np
 
 from benchmarks.common import (MB, RECORD_FPS, RESOLUTIONS, BenchResult, Sizes, log,
                                make_twin, run_expert_episode, stats_ms, table)
-from robograsp.collect import ACTION_LAYOUT, CollectConfig, collect
+from robograsp.actions import ACTION_LAYOUT
+from robograsp.collect import CollectConfig, collect
 from robograsp.control.ik import IKController
 from robograsp.data.meta import CameraInfo, EpisodeMeta
 from robograsp.data.reader import EpisodeReader

@@ -6,14 +6,21 @@ from __future__ import annotations
 import dataclasses
 import time
 
-import numpy as np
-
-from benchmarks.common import (RESOLUTIONS, BenchResult, Sizes, gl_renderer, make_twin,
-                               run_expert_episode, stats_ms, table)
+from benchmarks.common import (
+    RESOLUTIONS,
+    BenchResult,
+    Sizes,
+    gl_renderer,
+    make_twin,
+    run_expert_episode,
+    stats_ms,
+    table,
+)
 from robograsp.control.ik import IKController
 from robograsp.sim.robot_spec import RobotSpec
 from robograsp.sim.scene import SceneConfig
 from robograsp.tasks.registry import get_task
+from robograsp.tasks.seeding import draw_scene
 
 
 def _render_variants() -> list[tuple[int, int, dict[str, int]]]:
@@ -57,9 +64,9 @@ def bench_render(robot: RobotSpec, sizes: Sizes) -> BenchResult:
 
             episode = 0
             while min(len(v) for v in times.values()) < sizes.render_frames:
-                twin.reset(get_task("pick_cup").placement(
-                    "grey_mug", episode % 4, np.random.default_rng([0, episode])))
-                run_expert_episode(twin, ik, np.random.default_rng([1, episode]), 10.0,
+                draw = draw_scene(get_task("pick_cup"), "demo", 0, episode, "grey_mug")
+                twin.reset(draw.placement)
+                run_expert_episode(twin, ik, draw.rng, 10.0,
                                    on_step)
                 episode += 1
         finally:

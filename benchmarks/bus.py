@@ -33,8 +33,8 @@ import numpy as np
 from robograsp.bus.protocol import ArmCommand, ArmState, CameraFrame, Keys
 from robograsp.bus.receiver import Inbox, Presence
 from robograsp.bus.session import BusConfig, open_session
-from robograsp.nodes.camera_node import CameraImage, CameraNode, CameraNodeConfig, CameraSource
-from robograsp.nodes.camera_node import decode_jpeg
+from robograsp.hardware.camera import CameraImage, CameraSource
+from robograsp.nodes.camera_node import CameraNode, CameraNodeConfig, decode_jpeg
 
 N_JOINTS = 6
 W, H = 640, 480

@@ -17,14 +17,14 @@ import h5py
 import mujoco
 import numpy as np
 
-from robograsp.control.ee_controller import EEController
 from robograsp.control.ik import IKController
+from robograsp.episode import run_episode
 from robograsp.experts.scripted import ScriptedExpert
 from robograsp.sim.robot_spec import RobotSpec
 from robograsp.sim.scene import SceneConfig
 from robograsp.sim.twin import Twin
-from robograsp.tasks.metrics import SuccessMonitor
 from robograsp.tasks.registry import get_task
+from robograsp.tasks.seeding import draw_scene
 
 HERE = Path(__file__).resolve().parent
 RESOLUTIONS = ((320, 240), (640, 480))
@@ -129,7 +129,7 @@ def gl_renderer() -> str:
 def make_twin(robot: RobotSpec, task_name: str, target: str, seed: int,
               scene: SceneConfig | None = None, placement_index: int = 0) -> Twin:
     task = get_task(task_name)
-    placement = task.placement(target, placement_index, np.random.default_rng(seed))
+    placement = draw_scene(task, "demo", seed, 0, target, placement_index).placement
     return Twin(robot, task, target, placement, scene)
 
 
@@ -142,19 +142,12 @@ def run_expert_episode(twin: Twin, ik: IKController, rng: np.random.Generator, f
     Returns task success.
     """
     dt = 1.0 / fps
-    controller = EEController(twin, ik)
     expert = ScriptedExpert(twin, twin.target, rng, twin.ee_pose().pos)
-    success = SuccessMonitor(twin, twin.target)
-    done_at: float | None = None
-    i = 0
-    while twin.time < max_seconds:
+
+    def act(i: int) -> tuple[np.ndarray, float]:
         if on_step is not None:
             on_step(i)
-        position, gripper = expert.act(dt)
-        controller.run(position, gripper, dt, lambda _g: success.update())
-        i += 1
-        if success.success and done_at is None:
-            done_at = twin.time
-        if done_at is not None and twin.time - done_at >= settle_seconds:
-            break
-    return success.success
+        return expert.act(dt)
+
+    return run_episode(twin, ik, act, fps=fps, max_seconds=max_seconds,
+                       settle_seconds=settle_seconds).success

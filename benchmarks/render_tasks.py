@@ -34,6 +34,7 @@ from robograsp.data import schema
 from robograsp.data.reader import EpisodeReader
 from robograsp.sim.scene import SceneConfig
 from robograsp.tasks.registry import TASKS
+from robograsp.tasks.seeding import draw_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 TARGET_COLOR = (255, 40, 200)  # RGB, magenta: stands out on wood, grey, blue, red, green
@@ -208,10 +209,10 @@ def check_projection(width: int, height: int, lifted_step: int = 35) -> float:
 
     for task in TASKS.values():
         for target in task.target_names:
-            rng = np.random.default_rng(3)
             n = len(task.target(target).layouts)
             for index in range(n):
-                twin = Twin(robot, task, target, task.placement(target, index, rng),
+                placement = draw_scene(task, "demo", 3, index, target, index).placement
+                twin = Twin(robot, task, target, placement,
                             SceneConfig(image_width=width, image_height=height))
                 renderer = mujoco.Renderer(twin.model, height, width)
                 try:

@@ -93,7 +93,7 @@ def bench_recording(tmp: Path, seconds: float) -> dict[str, object]:
         size = path.stat().st_size if path else 0
         return {"fps": 30.0, "cameras": len(app.rig.camera_names), "seconds": seconds,
                 "frames": status.frames, "dropped": status.dropped,
-                "expected_frames": int(30 * seconds), "render_ms": app.rig.render_ms,
+                "expected_frames": int(30 * seconds), "render_ms": app.rig.capture_ms,
                 "mb_per_s": size / 1e6 / seconds}
     finally:
         app.stop()

@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from robograsp.control.ee_controller import EEController
+from robograsp.actions import ACTION_LAYOUT
 from robograsp.control.ik import IKController
 from robograsp.data.meta import CameraInfo, EpisodeMeta
 from robograsp.data.writer import EpisodeWriter
+from robograsp.episode import run_episode
 from robograsp.errors import ConfigError
 from robograsp.experts.scripted import ScriptedExpert
 from robograsp.prompt import draw_like_an_operator
@@ -20,12 +21,9 @@ from robograsp.sim.observe import observe
 from robograsp.sim.robot_spec import load_robot_spec
 from robograsp.sim.scene import SceneConfig
 from robograsp.sim.twin import Twin
-from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
 from robograsp.tasks.registry import get_task
-from robograsp.tasks.seeding import placement_rng
+from robograsp.tasks.seeding import draw_scene
 from robograsp.tasks.spec import Placement, TaskSpec
-
-ACTION_LAYOUT = ("x", "y", "z", "gripper")
 
 
 @dataclass(frozen=True)
@@ -87,25 +85,12 @@ class CollectResult:
         }
 
 
-def episode_schedule(task: TaskSpec, target: str | None, i: int,
-                     placement: int | None = None) -> tuple[str, int]:
-    """Episode i's target and placement index: targets round-robin (or the one `target`),
-    then the target's placements in turn (or the one `placement`). Collection and
-    evaluation share it, so both walk the placements the same way."""
-    names = [target] if target else list(task.target_names)
-    name = names[i % len(names)]
-    if placement is not None:
-        return name, placement
-    return name, (i // len(names)) % len(task.target(name).layouts)
-
-
 def demo_scene(task: TaskSpec, target: str | None, seed: int, i: int,
                placement: int | None = None) -> tuple[str, Placement, np.random.Generator]:
     """Demo i's target, placement and generator (the expert's variation draws on after the
     placement), from the `demo` stream: never an evaluation scene (tasks/seeding.py)."""
-    name, index = episode_schedule(task, target, i, placement)
-    rng = placement_rng("demo", seed, i)
-    return name, task.placement(name, index, rng), rng
+    draw = draw_scene(task, "demo", seed, i, target, placement)
+    return draw.target, draw.placement, draw.rng
 
 
 def collect(cfg: CollectConfig, progress: bool | None = None) -> CollectResult:
@@ -145,34 +130,24 @@ def _run_episode(cfg: CollectConfig, task: TaskSpec, twin: Twin, ik: IKControlle
                  rng: np.random.Generator, placement: int
                  ) -> tuple[bool, int, int, Path | None]:
     dt = 1.0 / cfg.fps
-    controller = EEController(twin, ik)
     expert = ScriptedExpert(twin, twin.target, rng, twin.ee_pose().pos)
-    success = SuccessMonitor(twin, twin.target)
-    grasp = GraspMonitor(twin, twin.target)
-
-    def on_tick(gripper: float) -> None:
-        grasp.update(gripper)
-        success.update()
-
     writer = _open_writer(cfg, task, twin, placement, rng) if cfg.record else None
+
+    def act(_step: int) -> tuple[np.ndarray, float]:
+        obs = observe(twin, render=cfg.record)  # what the cameras see before the action
+        position, gripper = expert.act(dt)
+        if writer is not None:
+            writer.add_step(**obs.as_step(), action=np.array([*position, gripper]))
+        return position, gripper
+
     try:
-        done_at: float | None = None
-        while twin.time < cfg.max_seconds:
-            obs = observe(twin, render=cfg.record)
-            position, gripper = expert.act(dt)
-            if writer is not None:
-                writer.add_step(**obs.as_step(), action=np.array([*position, gripper]))
-            controller.run(position, gripper, dt, on_tick)
-            if success.success and done_at is None:
-                done_at = twin.time
-            if done_at is not None and twin.time - done_at >= cfg.settle_seconds:
-                break
-        grasp.close()
+        out = run_episode(twin, ik, act, fps=cfg.fps, max_seconds=cfg.max_seconds,
+                          settle_seconds=cfg.settle_seconds)
         path = None
         if writer is not None:
-            path = writer.save(success.success, {"grasp_attempts": grasp.attempts,
-                                                 "grasp_successes": grasp.successes})
-        return success.success, grasp.attempts, grasp.successes, path
+            path = writer.save(out.success, {"grasp_attempts": out.grasp_attempts,
+                                             "grasp_successes": out.grasp_successes})
+        return out.success, out.grasp_attempts, out.grasp_successes, path
     except BaseException:
         if writer is not None:
             writer.discard()

@@ -6,8 +6,8 @@
     CameraRig snapshots ─► Recorder (writer thread) ─► recordings/*.hdf5
                         └► Dashboard (3D twin, camera feeds, status)
 
-Robot is the in-process twin (SimRobot) or an arm node on the zenoh bus (ZenohRobot);
-CameraRig renders a twin (SimCameraRig) or shows camera nodes (ZenohCameraRig).
+Robot and CameraRig are the app's adapters around whichever arm driver and camera source
+--robot and --cameras name (teleop_app/devices/, robograsp/hardware/registry.py).
 """
 
 from __future__ import annotations
@@ -29,11 +29,12 @@ from robograsp.errors import RoboGraspError
 from robograsp.http_guard import HostRule
 from robograsp.sim.robot_spec import load_robot_spec
 from robograsp.sim.scene import SceneConfig
-from teleop_app.cameras.base import CameraRig
 from teleop_app.config import AppConfig
 from teleop_app.control.loop import ControlLoop, LoopConfig
 from teleop_app.control.process import LoopProcess
 from teleop_app.devices import DeviceContext, build_rig, build_robot
+from teleop_app.devices.rig import CameraRig
+from teleop_app.devices.robot import Robot
 from teleop_app.jobs.api import JobsAPI
 from teleop_app.jobs.manager import JobManager
 from teleop_app.perception.live_detector import LiveDetector
@@ -43,8 +44,6 @@ from teleop_app.policy_run.runner import PolicyRunner
 from teleop_app.recording.recorder import Recorder
 from teleop_app.recording.recovery import quarantine_abandoned
 from teleop_app.recording.session import SAVE_WAIT_S, RecordingSession
-from teleop_app.robots.sim import SimRobot
-from teleop_app.robots.zenoh_robot import ZenohRobot
 from teleop_app.security import AccessPolicy
 from teleop_app.server import viser_gate
 from teleop_app.server.certs import ensure_certificate, lan_ip
@@ -84,9 +83,10 @@ class TeleopApp:
             self.bus = open_session(bus)
         # The chosen kinds, built through the one factory (teleop_app/devices.py).
         ctx = DeviceContext(spec, cfg.task, cfg.target, cfg.seed, scene, cfg.fps, self.bus,
-                            bus.keys if self.bus is not None else None, cfg.arm)
-        # Every app robot so far holds a twin (the scene, or a mirror of the arm node's).
-        self.robot: SimRobot | ZenohRobot = build_robot(cfg.robot_kind, ctx)  # type: ignore[assignment]
+                            bus.keys if self.bus is not None else None, cfg.arm,
+                            cfg.device_options)
+        # Every robot holds a twin: the scene itself, or a mirror of the measured arm.
+        self.robot: Robot = build_robot(cfg.robot_kind, ctx)
         self.robot.connect()
         self.rig: CameraRig = build_rig(cfg.camera_kind, self.robot, ctx)
         self.xr = XRInput(on_button=self._on_xr_button)

@@ -3,6 +3,7 @@
     teleop-app --sim --task pick_cup              # rehearsal on the MuJoCo twin
     teleop-app --sim --host 0.0.0.0 --token-file F   # headset on the LAN (token in F)
     teleop-app --robot zenoh --task pick_cup      # an arm node and camera nodes on the bus
+    teleop-app --robot my_arm --cameras realsense --device-option serial=123   # in-process
 
 Parses into AppConfig and runs TeleopApp until Ctrl-C.
 """
@@ -18,8 +19,10 @@ from pathlib import Path
 
 from robograsp.bus.options import add_bus_arguments, bus_config_from_args
 from robograsp.errors import ConfigError, RoboGraspError
+from robograsp.hardware.registry import parse_options
 from robograsp.tasks.registry import TASKS
-from teleop_app.config import CAMERA_KINDS, ROBOT_KINDS, AppConfig
+from teleop_app.config import AppConfig
+from teleop_app.devices import camera_kinds, robot_kinds
 from teleop_app.security import (
     TOKEN_ENV,
     is_loopback,
@@ -34,12 +37,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="teleop-app", description=__doc__.splitlines()[0])
     p.add_argument("--sim", action="store_true",
                    help="drive the in-process MuJoCo twin (rehearsal; same as --robot sim)")
-    p.add_argument("--robot", default=None, choices=ROBOT_KINDS,
-                   help="sim: the in-process twin; zenoh: an arm node on the bus "
-                        "(robograsp arm-node)")
-    p.add_argument("--cameras", default=None, choices=CAMERA_KINDS,
-                   help="sim: render the twin (or the zenoh arm's mirror); zenoh: camera "
-                        "nodes (default: as --robot)")
+    p.add_argument("--robot", default=None, choices=robot_kinds(),
+                   help="the arm driver (robograsp/hardware/registry.py): sim, the "
+                        "in-process twin; zenoh, an arm node on the bus (robograsp "
+                        "arm-node); or a registered driver, run in this process")
+    p.add_argument("--cameras", default=None, choices=camera_kinds(),
+                   help="the camera source: sim, render the arm's scene (the twin, or the "
+                        "zenoh arm's mirror); zenoh, camera nodes; realsense; or a "
+                        "registered source (default: as --robot where that is a source, "
+                        "else sim)")
+    p.add_argument("--device-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="a setting for the arm driver and camera source (repeatable), "
+                        "e.g. --device-option serial=123456")
     p.add_argument("--arm", default=None, help="the arm node's name (default: the spec's)")
     p.add_argument("--pose-from-bus", action="store_true",
                    help="also follow an XR pose stream published on the bus by another app")
@@ -107,7 +116,8 @@ def config_from_args(args: argparse.Namespace) -> AppConfig:
                      cameras=args.cameras, bus=bus_config_from_args(args, "hub"),
                      arm=args.arm, pose_from_bus=args.pose_from_bus,
                      jobs_dir=args.jobs_dir, max_jobs=args.max_jobs,
-                     data_roots=tuple(args.data_root))
+                     data_roots=tuple(args.data_root),
+                     device_options=tuple(parse_options(args.device_option).items()))
 
 
 def _token(args: argparse.Namespace) -> str | None:

@@ -14,9 +14,6 @@ from teleop_app.devices import camera_kinds, needs_bus, robot_kinds
 from teleop_app.security import check_token
 from teleop_app.server.certs import DEFAULT_CERT_DIR
 
-# The registered kinds (teleop_app/devices.py): what --robot and --cameras accept.
-ROBOT_KINDS = robot_kinds()
-CAMERA_KINDS = camera_kinds()
 
 
 @dataclass(frozen=True)
@@ -35,9 +32,12 @@ class AppConfig:
     detector: grasp-detector weights (.pt) for the live overlay and recorded predictions.
     jobs_dir, max_jobs, data_roots: the jobs folder, jobs running at once, and the folders
     jobs may touch besides `out` and the jobs folder (docs/jobs.md).
-    robot: the robot spec (built-in name or YAML); robot_kind: which Robot drives it, "sim"
-    (the in-process twin) or "zenoh" (an arm node on the bus); cameras: "sim" (render the
-    twin, or the zenoh robot's mirror) or "zenoh" (camera nodes), default as robot_kind.
+    robot: the robot spec (built-in name or YAML); robot_kind: the arm driver (a name in
+    robograsp/hardware/registry.py: "sim", the in-process twin; "zenoh", an arm node on the
+    bus; or a lab's own); cameras: the camera source ("sim" renders the arm's scene, the
+    twin or the zenoh arm's mirror; "zenoh", camera nodes; "realsense"; or a lab's own),
+    default as robot_kind where that names a source, else "sim"; device_options: the
+    driver's and source's settings (`--device-option KEY=VALUE`).
     bus: the zenoh session (default: listen on tcp/127.0.0.1:7447); arm: the arm's name on
     the bus (default the spec's); pose_from_bus: also take the XR pose stream from the bus.
     """
@@ -66,6 +66,7 @@ class AppConfig:
     bus: BusConfig | None = None
     arm: str | None = None
     pose_from_bus: bool = False
+    device_options: tuple[tuple[str, str], ...] = ()
     jobs_dir: Path | None = None  # job folders (default: runs/ beside `out`); see jobs/
     max_jobs: int = 1  # jobs running at once (the rest queue)
     # Folders jobs may read and write besides `out` and the jobs folder (--data-root).
@@ -73,12 +74,14 @@ class AppConfig:
     allow_hosts: tuple[str, ...] = ()  # Host names beyond loopback and the bind address
 
     def __post_init__(self) -> None:
-        if self.robot_kind not in ROBOT_KINDS:
-            raise ConfigError("--robot: " + unknown_choice("robot", self.robot_kind,
-                                                           ROBOT_KINDS))
-        if self.camera_kind not in CAMERA_KINDS:
-            raise ConfigError("--cameras: " + unknown_choice("camera rig", self.camera_kind,
-                                                             CAMERA_KINDS))
+        # The registered kinds (robograsp/hardware/registry.py), read now: a script may
+        # register its own driver or source before building the config.
+        if self.robot_kind not in robot_kinds():
+            raise ConfigError("--robot: " + unknown_choice("arm driver", self.robot_kind,
+                                                           robot_kinds()))
+        if self.camera_kind not in camera_kinds():
+            raise ConfigError("--cameras: " + unknown_choice("camera source", self.camera_kind,
+                                                             camera_kinds()))
         if self.arm is not None:
             check_name(self.arm, "--arm")
         task = get_task(self.task)
@@ -107,7 +110,9 @@ class AppConfig:
 
     @property
     def camera_kind(self) -> str:
-        return self.cameras or self.robot_kind
+        if self.cameras is not None:
+            return self.cameras
+        return self.robot_kind if self.robot_kind in camera_kinds() else "sim"
 
     @property
     def uses_bus(self) -> bool:

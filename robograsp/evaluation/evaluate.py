@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from robograsp.collect import ACTION_LAYOUT, episode_schedule
+from robograsp.actions import ACTION_LAYOUT
 from robograsp.control.ik import IKController
 from robograsp.detection.detector import GraspDetector
 from robograsp.errors import ConfigError
@@ -35,7 +35,7 @@ from robograsp.sim.robot_spec import load_robot_spec
 from robograsp.sim.scene import SceneConfig
 from robograsp.sim.twin import Twin
 from robograsp.tasks.registry import get_task
-from robograsp.tasks.seeding import placement_rng
+from robograsp.tasks.seeding import draw_scene
 from robograsp.tasks.spec import PLACEMENT_SPLITS, Placement
 
 # Evaluation scenes come from the `eval` placement stream, which no demonstration source
@@ -150,13 +150,11 @@ def schedule(task_name: str, target: str | None, seed: int, i: int,
     """Rollout i's target and placement: targets round-robin; for `seen`, the target's
     layouts in turn with fresh jitter, for `held-out` a layout drawn and shifted into a
     region no demo used. Each split has its own stream, so the two never share draws."""
-    task = get_task(task_name)
-    name, index = episode_schedule(task, target, i)
-    if placements == "held-out":
-        return name, task.held_out(name, placement_rng("held-out", seed, i))
-    if placements != "seen":
+    if placements not in ("seen", "held-out"):
         raise ConfigError(f"placements {placements!r}: expected one of {list(PLACEMENT_SPLITS)}")
-    return name, task.placement(name, index, placement_rng("eval", seed, i))
+    draw = draw_scene(get_task(task_name), "eval" if placements == "seen" else "held-out",
+                      seed, i, target)
+    return draw.target, draw.placement
 
 
 def evaluate(cfg: EvalConfig, progress: bool | None = None,

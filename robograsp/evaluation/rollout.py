@@ -21,15 +21,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robograsp.box_sources import resolve
-from robograsp.control.ee_controller import EEController
 from robograsp.control.ik import IKController
 from robograsp.data.schema import NO_BOX
 from robograsp.detection.detector import GraspDetector, box_classes
+from robograsp.episode import run_episode
 from robograsp.policies.policy import Policy, PolicyObservation
 from robograsp.prompt import draw_like_an_operator
 from robograsp.sim.scene import FRONT_CAMERA
 from robograsp.sim.twin import Twin
-from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
 from robograsp.tasks.spec import LIFT_HEIGHT
 
 PROMPT_STREAM = 0x960B  # the operator's drawing has its own stream, apart from the policy's
@@ -65,11 +64,7 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
                 ) -> RolloutResult:
     """Run `policy` on `twin` (already reset to its placement) until the task succeeds and
     settles, or `max_seconds` of sim time pass."""
-    dt = 1.0 / fps
     policy.reset(seed)
-    controller = EEController(twin, ik)
-    success = SuccessMonitor(twin, twin.target)
-    grasp = GraspMonitor(twin, twin.target)
     source = box_source_for(policy, twin, detector)
     class_names = twin.task.class_names
     prompt: np.ndarray | None = None
@@ -78,15 +73,11 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
     # A lifted object that is not the target: the box (or its absence) misled the policy.
     others = [o for o in twin.task.target(twin.target).present if o != twin.target]
     others_z0 = {o: float(twin.object_pose(o).pos[2]) for o in others}
-
-    def on_tick(gripper: float) -> None:
-        grasp.update(gripper)
-        success.update()
-
     queue: deque[np.ndarray] = deque()
     result = RolloutResult(False, 0, 0, 0.0, 0, source)
-    done_at: float | None = None
-    while twin.time < max_seconds:
+
+    def act(_step: int) -> tuple[np.ndarray, float]:
+        nonlocal prompt
         images = {c: twin.render(c) for c in policy.config.cameras}
         if source == "detector":
             assert detector is not None
@@ -116,16 +107,12 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
         if record_frames:
             frame = images[FRONT_CAMERA]
             result.frames.append(on_frame(frame, box) if on_frame else frame)
-        controller.run(action[:3], float(np.clip(action[3], 0.0, 1.0)), dt, on_tick)
-        result.steps += 1
-        if success.success and done_at is None:
-            done_at = twin.time
-        if done_at is not None and twin.time - done_at >= settle_seconds:
-            break
-    grasp.close()
+        return action[:3], float(np.clip(action[3], 0.0, 1.0))
+
+    out = run_episode(twin, ik, act, fps=fps, max_seconds=max_seconds,
+                      settle_seconds=settle_seconds)
     result.wrong_object = next((o for o in others if float(twin.object_pose(o).pos[2])
                                 - others_z0[o] >= LIFT_HEIGHT), None)
-    result.success = success.success
-    result.grasp_attempts, result.grasp_successes = grasp.attempts, grasp.successes
-    result.duration_s = float(twin.time)
+    result.success, result.steps, result.duration_s = out.success, out.steps, out.duration_s
+    result.grasp_attempts, result.grasp_successes = out.grasp_attempts, out.grasp_successes
     return result

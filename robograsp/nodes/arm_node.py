@@ -6,12 +6,12 @@ holds a liveliness token so the app knows the arm is there. Its watchdog holds t
 where it is when commands stop arriving for `command_timeout`: an app that crashed, hung
 or lost the network never leaves the arm tracking a stale target.
 
-A driver for a new arm implements ArmDriver (see docs/protocol.md for a skeleton).
+A driver for a new arm implements ArmDriver (robograsp/hardware/arm.py; docs/robots.md);
+the app's side of this adapter is RemoteArm (remote_arm.py).
 """
 
 from __future__ import annotations
 
-import abc
 import threading
 import time
 from collections.abc import Callable
@@ -23,51 +23,9 @@ import zenoh
 from robograsp.bus.protocol import ArmCommand, ArmState, Keys
 from robograsp.bus.receiver import Inbox
 from robograsp.errors import ConfigError, RoboGraspError
-from robograsp.geometry import FloatArray
+from robograsp.hardware.arm import ArmDriver
 
 WATCHDOG_FAULT = "watchdog_hold"
-
-
-@dataclass(frozen=True)
-class DriverReading:
-    """q: (N,) measured joint positions [rad]; gripper: measured closure 0..1; faults: the
-    driver's active fault names (vendor error codes, e-stop ...)."""
-
-    q: FloatArray
-    gripper: float
-    faults: tuple[str, ...] = ()
-
-
-class ArmDriver(abc.ABC):
-    """What an arm node needs from an arm: joint-position control plus a gripper."""
-
-    n_joints: int
-
-    @abc.abstractmethod
-    def start(self) -> None:
-        """Connect to the arm (vendor SDK, servo loop ...)."""
-
-    @abc.abstractmethod
-    def stop(self) -> None: ...
-
-    @abc.abstractmethod
-    def read(self) -> DriverReading:
-        """The newest measurement; must not block for long (called at the state rate)."""
-
-    @abc.abstractmethod
-    def command(self, q: FloatArray, gripper: float) -> None:
-        """Joint-position targets (N,) [rad] and a gripper command 0 open..1 closed."""
-
-    def hold(self) -> None:
-        """Stop where the arm is: target the measured position, keep the gripper as it is."""
-        reading = self.read()
-        self.command(reading.q, reading.gripper)
-
-    def bus_extras(self, session: zenoh.Session, keys: Keys,
-                   arm: str) -> Callable[[], None] | None:
-        """Something the node calls after each state it publishes, or None (most arms).
-        The twin publishes its whole scene there, for the sim camera node."""
-        return None
 
 
 @dataclass(frozen=True)

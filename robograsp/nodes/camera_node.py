@@ -7,7 +7,6 @@ which camera is there, not just which node.
 
 from __future__ import annotations
 
-import abc
 import threading
 import time
 from dataclasses import dataclass
@@ -19,39 +18,7 @@ import zenoh
 from robograsp.bus.protocol import CameraFrame, Keys
 from robograsp.data import image_guard
 from robograsp.errors import ConfigError
-from robograsp.geometry import FloatArray
-
-
-@dataclass(frozen=True)
-class CameraImage:
-    """One capture. rgb: (H, W, 3) uint8; intrinsics: (3, 3) [px]; stamp: time.time() of
-    the exposure [s]; extrinsics: (4, 4) camera-to-base if known; depth: (H, W) uint16
-    aligned to rgb, in units of depth_scale [m]."""
-
-    camera: str
-    rgb: np.ndarray
-    intrinsics: FloatArray
-    stamp: float
-    extrinsics: FloatArray | None = None
-    depth: np.ndarray | None = None
-    depth_scale: float | None = None
-
-
-class CameraSource(abc.ABC):
-    """Something that captures images from one or more named cameras."""
-
-    camera_names: tuple[str, ...]
-
-    @abc.abstractmethod
-    def start(self) -> None: ...
-
-    @abc.abstractmethod
-    def stop(self) -> None:
-        """Release the cameras; called on the capturing thread (it owns any GL context)."""
-
-    @abc.abstractmethod
-    def capture(self) -> list[CameraImage]:
-        """The newest images (possibly none yet); may wait up to about one frame period."""
+from robograsp.hardware.camera import CameraImage, CameraSource
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@
     robograsp camera-node --realsense --serial 123456 --depth
     robograsp arm-node --driver my_arm --option address=192.168.1.30   # a registered driver
 
-Drivers and sources are found by name in robograsp/nodes/registry.py (built-ins, entry
+Drivers and sources are found by name in robograsp/hardware/registry.py (built-ins, entry
 points of installed packages, or register_* calls).
 
 Each node connects to the app's default bus endpoint (tcp/127.0.0.1:7447) unless given
@@ -22,8 +22,8 @@ from typing import Any, Protocol
 
 from robograsp.bus.options import add_bus_arguments, bus_config_from_args
 from robograsp.errors import ConfigError
-from robograsp.nodes.registry import (
-    NodeContext,
+from robograsp.hardware.registry import (
+    DeviceContext,
     arm_driver_names,
     build_arm_driver,
     build_camera_source,
@@ -65,9 +65,9 @@ def _cmd_arm_node(args: argparse.Namespace) -> int:
     from robograsp.sim.robot_spec import load_robot_spec
 
     name = "sim" if args.sim else args.driver
-    if name is None or name not in arm_driver_names():
+    if name is None or name not in arm_driver_names(node=True):
         raise ConfigError("arm-node: give --driver NAME (registered: "
-                          f"{', '.join(arm_driver_names())}) or --sim"
+                          f"{', '.join(arm_driver_names(node=True))}) or --sim"
                           + (f"; {name!r} is not one" if name is not None else ""))
     bus = bus_config_from_args(args, "node")
     spec = load_robot_spec(args.robot)
@@ -75,7 +75,7 @@ def _cmd_arm_node(args: argparse.Namespace) -> int:
     options = _options(args, ("task", "target", "seed"))
     session = open_session(bus)
     try:
-        driver = build_arm_driver(name, NodeContext(spec, session, bus.keys, options))
+        driver = build_arm_driver(name, DeviceContext(spec, session, bus.keys, options))
         extras = driver.bus_extras(session, bus.keys, node_cfg.arm)
         node = ArmNode(session, bus.keys, driver, node_cfg, after_state=extras)
         return _serve(node, f"arm-node {node_cfg.arm} ({name}"
@@ -91,9 +91,11 @@ def _cmd_camera_node(args: argparse.Namespace) -> int:
 
     chosen = [n for n, on in (("sim", args.sim), ("realsense", args.realsense),
                               (args.source, args.source is not None)) if on]
-    if len(chosen) != 1:
+    if len(chosen) != 1 or chosen[0] not in camera_source_names(node=True):
         raise ConfigError("camera-node: give exactly one of --source NAME (registered: "
-                          f"{', '.join(camera_source_names())}), --sim or --realsense")
+                          f"{', '.join(camera_source_names(node=True))}), --sim or "
+                          "--realsense" + (f"; {chosen[0]!r} is not one" if len(chosen) == 1
+                                           else ""))
     name = chosen[0]
     spec = None
     if name == "sim" or args.robot is not None:  # a RealSense needs no robot spec
@@ -110,7 +112,7 @@ def _cmd_camera_node(args: argparse.Namespace) -> int:
         raise ConfigError("camera-node --sim: --task is required (the arm node's)")
     session = open_session(bus)
     try:
-        source = build_camera_source(name, NodeContext(spec, session, bus.keys, options))
+        source = build_camera_source(name, DeviceContext(spec, session, bus.keys, options))
         node = CameraNode(session, bus.keys, source, node_cfg)
         return _serve(node, f"camera-node {', '.join(source.camera_names)} on "
                             f"{bus.keys.camera_frame_any()}")
@@ -121,7 +123,7 @@ def _cmd_camera_node(args: argparse.Namespace) -> int:
 def add_node_commands(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     a = sub.add_parser("arm-node", help="run an arm node on the zenoh bus (--sim: the twin)")
     a.add_argument("--driver", default=None,
-                   help="a registered arm driver (robograsp/nodes/registry.py; built in: sim)")
+                   help="a registered arm driver (robograsp/hardware/registry.py; built in: sim)")
     a.add_argument("--sim", action="store_true", help="the MuJoCo twin as the arm "
                                                       "(= --driver sim)")
     a.add_argument("--task", default="pick_cup", choices=list(TASKS))
@@ -139,7 +141,7 @@ def add_node_commands(sub: "argparse._SubParsersAction[argparse.ArgumentParser]"
 
     c = sub.add_parser("camera-node", help="run a camera node on the zenoh bus")
     c.add_argument("--source", default=None,
-                   help="a registered camera source (robograsp/nodes/registry.py; built in: "
+                   help="a registered camera source (robograsp/hardware/registry.py; built in: "
                         "sim, realsense)")
     c.add_argument("--sim", action="store_true", help="the twin's cameras (follows the arm "
                                                       "node; = --source sim)")

@@ -10,12 +10,12 @@ from pathlib import Path
 
 from robograsp.policies.config import (
     BOX_SOURCES,
-    POLICY_TYPES,
     PRECISIONS,
     PRESETS,
     preset,
     with_overrides,
 )
+from robograsp.policies.registry import policy_names
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -49,10 +49,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def add_policy_commands(sub: argparse._SubParsersAction) -> None:
-    t = sub.add_parser("train", help="train a Diffusion Policy (dp) or RoboGrasp policy",
-                       description="Train DP or RoboGrasp on recorded episodes. Writes a run "
+    t = sub.add_parser("train", help="train a policy (dp, robograsp or a registered one)",
+                       description="Train a policy on recorded episodes. Writes a run "
                        "folder: config.json, metrics.jsonl, checkpoints/step_N.pt, last.pt.")
-    t.add_argument("--policy", required=True, choices=POLICY_TYPES)
+    t.add_argument("--policy", required=True, choices=policy_names(),
+                   help="a registered policy (robograsp/policies/registry.py)")
     t.add_argument("--data", required=True, nargs="+", type=Path,
                    help="episode folders or files (searched recursively)")
     t.add_argument("--preset", default="cpu", choices=PRESETS,

@@ -1,7 +1,8 @@
 """Policy and training configuration, and the three presets of `robograsp train`.
 
 DP and RoboGrasp share one `PolicyConfig`; they differ only by `use_grasp_box`, so the
-ablation compares two models that are identical except for the grasp-box input.
+ablation compares two models that are identical except for the grasp-box input. Policies
+are found by name in registry.py; a registered third policy reads the fields it uses.
 """
 
 from __future__ import annotations
@@ -11,8 +12,8 @@ from typing import Any
 
 from robograsp.box_sources import TRAINING
 from robograsp.errors import ConfigError, unknown_choice
+from robograsp.policies.registry import get_policy
 
-POLICY_TYPES = ("dp", "robograsp")
 BACKBONES = ("small", "resnet18", "resnet34")
 BOX_SOURCES = TRAINING  # robograsp/box_sources.py
 PRESETS = ("quick", "cpu", "paper")
@@ -63,11 +64,10 @@ class PolicyConfig:
 
     @property
     def use_grasp_box(self) -> bool:
-        return self.policy == "robograsp"
+        return get_policy(self.policy).uses_box
 
     def __post_init__(self) -> None:
-        if self.policy not in POLICY_TYPES:
-            raise ConfigError(unknown_choice("policy", self.policy, POLICY_TYPES))
+        get_policy(self.policy)  # ConfigError naming the registered policies
         if self.backbone not in BACKBONES:
             raise ConfigError(unknown_choice("backbone", self.backbone, BACKBONES))
         if self.box_source not in BOX_SOURCES:
@@ -140,7 +140,7 @@ class Preset:
 
 
 def preset(name: str, policy: str) -> Preset:
-    """The named preset for `policy` ("dp" or "robograsp"). Sizes of `cpu` are measured in
+    """The named preset for `policy` (any registered policy). Sizes of `cpu` are measured in
     docs/benchmarks.md (`python -m benchmarks.run policy`)."""
     if name == "quick":
         # CI smoke: seconds, not a useful policy.

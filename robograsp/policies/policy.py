@@ -25,8 +25,8 @@ from robograsp.errors import ConfigError
 from robograsp.policies import checkpoint
 from robograsp.policies.config import PolicyConfig, config_from_dict
 from robograsp.policies.features import box_features, center_crop, low_dim, resize_image
-from robograsp.policies.model import DiffusionPolicyModel
 from robograsp.policies.normalizer import MinMaxNormalizer
+from robograsp.policies.registry import get_policy
 
 
 @dataclass(frozen=True)
@@ -62,8 +62,8 @@ class Policy:
         self.tasks: list[str] = list(state["tasks"])
         self.path = where
         self.device = torch.device(device)
-        self.model = DiffusionPolicyModel(self.config, int(state["box_dim"]),
-                                          int(state["action_dim"]))
+        self.model = get_policy(self.config.policy).build(
+            self.config, int(state["box_dim"]), int(state["action_dim"]), None)
         self.model.load_state_dict(state["ema"]["model"])
         self.model.to(self.device).eval()
         self.action_normalizer = MinMaxNormalizer.from_state_dict(state["normalizers"]["action"])

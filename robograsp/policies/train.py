@@ -24,12 +24,12 @@ from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from robograsp.policies import checkpoint
-from robograsp.policies.config import (PolicyConfig, TrainConfig, config_from_dict,
-                                       config_to_dict)
+from robograsp.policies.config import PolicyConfig, TrainConfig, config_from_dict, config_to_dict
 from robograsp.policies.dataset import PolicyDataset, find_episodes
 from robograsp.policies.ema import EMA
 from robograsp.policies.features import LOW_DIM_FIELDS
-from robograsp.policies.model import DiffusionPolicyModel, count_parameters
+from robograsp.policies.model import count_parameters
+from robograsp.policies.registry import get_policy
 
 METRICS = "metrics.jsonl"
 CONFIG = "config.json"
@@ -136,8 +136,8 @@ def _train(data: list[Path], policy_cfg: PolicyConfig, train_cfg: TrainConfig, o
             f"(fingerprint {dataset.fingerprint} vs {state['data']['fingerprint']})")
 
     torch.manual_seed(train_cfg.seed)  # the same initial weights on every rank
-    model = DiffusionPolicyModel(policy_cfg, dataset.box_dim, dataset.action_dim,
-                                 backbone_weights).to(dev)
+    model = get_policy(policy_cfg.policy).build(policy_cfg, dataset.box_dim,
+                                                dataset.action_dim, backbone_weights).to(dev)
     if train_cfg.channels_last:
         model = model.to(memory_format=torch.channels_last)
     bf16 = train_cfg.precision == "bf16"

@@ -1,5 +1,5 @@
 """The twin in real time: the one physics loop, shared by the app's in-process robot
-(teleop_app/robots/sim.py) and the twin arm node (robograsp/nodes/sim_arm.py).
+(teleop_app/devices/, through robograsp/hardware/sim_arm.py) and the twin arm node.
 
 A thread steps the twin in chunks of `chunk` seconds to keep simulated time level with the
 wall clock (never catching up more than MAX_LAG after a stall). Readers (the cameras, the

@@ -1,4 +1,11 @@
-"""Which random stream a scene is drawn from: demonstrations and evaluation never share one.
+"""The one seeded scene draw, and which random stream it comes from: demonstrations and
+evaluation never share one.
+
+`draw_scene(task, stream, seed, episode)` is every episode's scene: `robograsp collect`,
+the twin in the app and as an arm node (`demo`), `robograsp eval` (`eval` or `held-out`)
+and the benchmarks. Targets go round-robin (or the one asked for), then each target's
+layouts in turn (or the one asked for); `held-out` shifts a layout into a region no demo
+used instead.
 
 A placement (layout index and position jitter) is drawn from a generator seeded with
 (stream, seed, episode index). Every demonstration source (`robograsp collect`, the app's
@@ -10,9 +17,15 @@ drew from (seed, i) and `reproduce` collected with seeds that its evaluation als
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from robograsp.errors import ConfigError
+
+if TYPE_CHECKING:
+    from robograsp.tasks.spec import Placement, TaskSpec
 
 # Arbitrary distinct tags; changing one re-draws every scene of that stream.
 STREAMS = {"demo": 0xDE30, "eval": 0xE7A1, "held-out": 0x4E1D}
@@ -25,3 +38,34 @@ def placement_rng(stream: str, seed: int, episode: int) -> np.random.Generator:
     if seed < 0 or episode < 0:
         raise ConfigError(f"seed and episode index must be >= 0, got {seed}, {episode}")
     return np.random.default_rng([STREAMS[stream], seed, episode])
+
+
+def episode_schedule(task: TaskSpec, target: str | None, i: int,
+                     placement: int | None = None) -> tuple[str, int]:
+    """Episode i's target and layout index: targets round-robin (or the one `target`),
+    then the target's layouts in turn (or the one `placement`)."""
+    names = [target] if target else list(task.target_names)
+    name = names[i % len(names)]
+    if placement is not None:
+        return name, placement
+    return name, (i // len(names)) % len(task.target(name).layouts)
+
+
+@dataclass(frozen=True)
+class SceneDraw:
+    """target: the target's name; placement: where everything stands; rng: the episode's
+    generator after the placement (a scripted expert's variation draws on from it)."""
+
+    target: str
+    placement: Placement
+    rng: np.random.Generator
+
+
+def draw_scene(task: TaskSpec, stream: str, seed: int, episode: int,
+               target: str | None = None, placement: int | None = None) -> SceneDraw:
+    """Episode `episode`'s scene in `stream` ("demo", "eval" or "held-out")."""
+    name, index = episode_schedule(task, target, episode, placement)
+    rng = placement_rng(stream, seed, episode)
+    if stream == "held-out":
+        return SceneDraw(name, task.held_out(name, rng), rng)
+    return SceneDraw(name, task.placement(name, index, rng), rng)

@@ -17,7 +17,7 @@ import numpy as np
 from robograsp.control.ik import IKController
 from robograsp.errors import ConfigError, RoboGraspError
 from robograsp.geometry import FloatArray, Pose
-from teleop_app.robots.base import Robot
+from teleop_app.devices.robot import ArmPort
 from teleop_app.teleop.clutch import Calibration, Clutch
 from teleop_app.teleop.safety import SafetyConfig, SafetyFilter
 from teleop_app.teleop.xr_input import XRInput
@@ -102,7 +102,7 @@ class LoopStatus:
 class ControlLoop:
     """Owns the commanded target; sources propose, the safety filter disposes."""
 
-    def __init__(self, robot: Robot, ik: IKController, xr: XRInput, safety: SafetyConfig,
+    def __init__(self, robot: ArmPort, ik: IKController, xr: XRInput, safety: SafetyConfig,
                  config: LoopConfig | None = None) -> None:
         self.robot = robot
         self.ik = ik

@@ -30,7 +30,7 @@ from robograsp.geometry import FloatArray, Pose
 from robograsp.sim.robot_spec import load_robot_spec
 from teleop_app.control import shared
 from teleop_app.control.loop import ControlLoop, LoopConfig, LoopStatus, Plan
-from teleop_app.robots.base import DeviceNotConnectedError, Robot, RobotState
+from teleop_app.devices.robot import DeviceNotConnectedError, RobotState, checked_target
 from teleop_app.teleop.clutch import Calibration
 from teleop_app.teleop.safety import SafetyConfig
 from teleop_app.teleop.xr_input import ReceivedFrame
@@ -54,13 +54,12 @@ class ChildConfig:
     slot_sizes: dict[str, int]  # the shared.SlotTable layout: slot name -> float64 count
 
 
-class SlotRobot(Robot):
-    """The arm as the loop's process sees it: state from a slot, targets into one."""
-
-    kind = ""  # not selectable from config: it exists only inside the loop's process
+class SlotRobot:
+    """The arm as the loop's process sees it (an `ArmPort`, teleop_app/devices/robot.py):
+    state from a slot, targets into one; the app hands each target to its Robot."""
 
     def __init__(self, spec: Any, state: shared.Slot, command: shared.Slot, wake_fd: int) -> None:
-        super().__init__(spec)
+        self.spec = spec
         n = len(spec.arm_joints)
         self._state, self._command, self._wake_fd = state, command, wake_fd
         self._state_layout = shared.arm_state_layout(n)
@@ -97,7 +96,7 @@ class SlotRobot(Robot):
                           ee_pose=Pose.make(ee[:3], ee[3:]), stamp=layout.scalar(row, "stamp"))
 
     def command(self, q: FloatArray, gripper: float) -> None:
-        target = self._checked_target(q)
+        target = checked_target(self.spec, q, gripper)
         self._command.write(self._command_layout.pack(
             epoch=self.epoch, written=time.monotonic(), gripper=float(gripper), q=target))
         try:

@@ -9,7 +9,7 @@
 `LoopProcess` has the methods and properties of `ControlLoop` that the app, dashboard and
 policy runner use, so the app holds either. The link thread is the only thread here on the
 loop's path; it runs under the loop's priority and takes no app lock except the robot's
-own (SimRobot.command never waits; ZenohRobot.command publishes).
+own (the twin's command never waits; a remote arm's publishes).
 
 Safe when a side fails: if the loop process dies, no target is sent (the twin holds its
 last one, an arm node's watchdog holds) and the status says so; if the app stalls, the
@@ -35,7 +35,7 @@ from robograsp.geometry import FloatArray, Pose
 from teleop_app.control import shared
 from teleop_app.control.loop import LoopConfig, LoopStatus, Plan, set_realtime
 from teleop_app.control.loop_child import SAFETY_STATES, SOURCES, ChildConfig
-from teleop_app.robots.base import Robot
+from teleop_app.devices.robot import ArmPort
 from teleop_app.teleop.clutch import Calibration
 from teleop_app.teleop.safety import SafetyConfig
 from teleop_app.teleop.xr_input import ReceivedFrame, XRInput
@@ -54,7 +54,7 @@ class LoopProcessError(RoboGraspError):
 class LoopProcess:
     """The control loop in a child process, driven like ControlLoop."""
 
-    def __init__(self, robot: Robot, robot_name: str, xr: XRInput, safety: SafetyConfig,
+    def __init__(self, robot: ArmPort, robot_name: str, xr: XRInput, safety: SafetyConfig,
                  config: LoopConfig | None = None) -> None:
         self.robot = robot
         self.xr = xr

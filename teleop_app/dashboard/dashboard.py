@@ -32,14 +32,13 @@ from teleop_app.recording.session import OUTCOMES, RecordingSession
 from teleop_app.timing import FixedRate
 
 if TYPE_CHECKING:
-    from teleop_app.cameras.base import CameraRig
     from teleop_app.control.loop import ControlLoop
     from teleop_app.control.process import LoopProcess
+    from teleop_app.devices.rig import CameraRig
+    from teleop_app.devices.robot import Robot
     from teleop_app.jobs.manager import JobManager
     from teleop_app.perception.live_detector import LiveDetector
     from teleop_app.policy_run.runner import PolicyRunner
-    from teleop_app.robots.sim import SimRobot
-    from teleop_app.robots.zenoh_robot import ZenohRobot
     from teleop_app.teleop.operator import OperatorSeat
     from teleop_app.teleop.safety import SafetyConfig
 
@@ -67,7 +66,7 @@ class DashboardParts:
 
     session: RecordingSession
     loop: ControlLoop | LoopProcess
-    robot: SimRobot | ZenohRobot
+    robot: Robot
     rig: CameraRig
     live: LiveDetector | None
     seat: OperatorSeat

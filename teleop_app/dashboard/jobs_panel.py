@@ -18,7 +18,8 @@ import numpy as np
 import viser
 
 from robograsp.errors import RoboGraspError
-from robograsp.policies.config import POLICY_TYPES, PRESETS
+from robograsp.policies.config import PRESETS
+from robograsp.policies.registry import policy_names
 from robograsp.tasks.registry import TASKS
 from teleop_app.jobs.manager import FINISHED, Job, JobManager
 from teleop_app.timing import FixedRate
@@ -93,7 +94,7 @@ class JobsPanel:
         gui = self.server.gui
         with gui.add_folder("Jobs", expand_by_default=False):
             self.kind = gui.add_dropdown("Job", JOB_TYPES, initial_value="train")
-            self.policy = gui.add_dropdown("Policy", POLICY_TYPES, initial_value="robograsp")
+            self.policy = gui.add_dropdown("Policy", policy_names(), initial_value="robograsp")
             self.preset = gui.add_dropdown("Preset", PRESETS, initial_value="quick")
             self.task = gui.add_dropdown("Task", list(TASKS), initial_value=task)
             self.data = gui.add_text("Data", initial_value=str(data_dir),

@@ -44,13 +44,12 @@ from teleop_app.timing import FixedRate
 
 if TYPE_CHECKING:
     from robograsp.detection.detector import GraspDetector
-    from teleop_app.cameras.base import CameraRig
     from teleop_app.control.loop import ControlLoop
     from teleop_app.control.process import LoopProcess
+    from teleop_app.devices.rig import CameraRig
+    from teleop_app.devices.robot import Robot
     from teleop_app.perception.live_detector import LiveDetector
     from teleop_app.recording.session import RecordingSession
-    from teleop_app.robots.sim import SimRobot
-    from teleop_app.robots.zenoh_robot import ZenohRobot
 
 BOX_SOURCES = CHOICES  # robograsp/box_sources.py
 STATES = ("idle", "loading", "policy", "operator", "stopped", "error")
@@ -108,7 +107,7 @@ class PolicyRunner:
     only on the twin), the cameras and the app's live detector."""
 
     def __init__(self, session: RecordingSession, loop: ControlLoop | LoopProcess,
-                 robot: SimRobot | ZenohRobot, rig: CameraRig,
+                 robot: Robot, rig: CameraRig,
                  live: LiveDetector | None) -> None:
         self.session, self.loop, self.robot, self.rig, self.live = (
             session, loop, robot, rig, live)

@@ -20,7 +20,7 @@ from typing import Protocol
 
 import numpy as np
 
-from robograsp.collect import ACTION_LAYOUT
+from robograsp.actions import ACTION_LAYOUT
 from robograsp.data.curate import Selection, relabel, remove
 from robograsp.data.meta import CameraInfo, EpisodeMeta
 from robograsp.errors import RoboGraspError
@@ -29,7 +29,7 @@ from robograsp.prompt import PromptBox
 from robograsp.sim.observe import Observation
 from robograsp.sim.twin import Twin
 from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
-from teleop_app.cameras.base import CameraRig
+from teleop_app.devices.rig import CameraRig
 from teleop_app.perception.live_detector import LiveDetector
 from teleop_app.recording.recorder import Episode, Recorder
 

@@ -15,8 +15,8 @@ import zenoh
 from robograsp.bus.protocol import ArmCommand, ArmState, Keys
 from robograsp.bus.receiver import Inbox
 from robograsp.bus.session import BusConfig, open_session
+from robograsp.hardware.sim_arm import SimArmConfig, SimArmDriver
 from robograsp.nodes.arm_node import WATCHDOG_FAULT, ArmNode, ArmNodeConfig
-from robograsp.nodes.sim_arm import SimArmConfig, SimArmDriver
 from robograsp.sim.robot_spec import load_robot_spec
 from tests.teleop_app.conftest import free_port
 

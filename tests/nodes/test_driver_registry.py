@@ -19,8 +19,8 @@ from robograsp.bus.protocol import ArmCommand, ArmState, Keys
 from robograsp.bus.receiver import Inbox
 from robograsp.bus.session import BusConfig, open_session
 from robograsp.errors import ConfigError
-from robograsp.nodes.registry import (
-    NodeContext,
+from robograsp.hardware.registry import (
+    DeviceContext,
     arm_driver_names,
     build_arm_driver,
     parse_options,
@@ -33,8 +33,8 @@ REPO = Path(__file__).resolve().parents[2]
 # this machine has), which reports its bench label as a fault so the test can tell its
 # state from the built-in driver's.
 PLUGIN = '''
-from robograsp.nodes.arm_node import DriverReading
-from robograsp.nodes.sim_arm import SimArmConfig, SimArmDriver
+from robograsp.hardware.arm import DriverReading
+from robograsp.hardware.sim_arm import SimArmConfig, SimArmDriver
 
 
 class BenchArm(SimArmDriver):
@@ -118,7 +118,7 @@ def test_unknown_broken_and_misconfigured_drivers_are_refused_by_name(
     _install_plugin(tmp_path, "bench_arm_plugin", "bench", PLUGIN)
     monkeypatch.syspath_prepend(str(tmp_path))
     assert {"sim", "bench", "broken"} <= set(arm_driver_names())
-    ctx = NodeContext(load_robot_spec("rg6"), None, Keys("unused"), {})  # type: ignore[arg-type]
+    ctx = DeviceContext(load_robot_spec("rg6"), None, Keys("unused"), {})  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match=r"unknown arm driver 'ur5'; valid choices: .*sim"):
         build_arm_driver("ur5", ctx)
     with pytest.raises(ConfigError, match=r"'broken' \(entry point broken_arm_plugin:make\) "
@@ -127,7 +127,7 @@ def test_unknown_broken_and_misconfigured_drivers_are_refused_by_name(
     with pytest.raises(ConfigError, match=r"option 'label' is required"):
         build_arm_driver("bench", ctx)
     with pytest.raises(ConfigError, match=r"option seed='seven'"):
-        build_arm_driver("sim", NodeContext(ctx.spec, None, ctx.keys,  # type: ignore[arg-type]
+        build_arm_driver("sim", DeviceContext(ctx.spec, None, ctx.keys,  # type: ignore[arg-type]
                                             {"seed": "seven"}))
     with pytest.raises(ConfigError, match=r"--option 'address': expected KEY=VALUE"):
         parse_options(["address"])

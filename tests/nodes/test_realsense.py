@@ -11,8 +11,8 @@ import pyrealsense2 as rs
 import pytest
 
 from robograsp.bus.protocol import CameraFrame
+from robograsp.hardware.realsense import QueueSource, RealSenseCamera, RealSenseConfig
 from robograsp.nodes.camera_node import decode_jpeg, frames_of
-from robograsp.nodes.realsense import QueueSource, RealSenseCamera, RealSenseConfig
 
 W, H = 64, 48
 

@@ -10,7 +10,6 @@ import json
 import time
 import uuid
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import aiohttp
@@ -22,8 +21,8 @@ from hypothesis import strategies as st
 
 from robograsp.bus.protocol import ArmCommand, ArmState, BusMessageError, Keys
 from robograsp.bus.session import BusConfig, open_session
+from robograsp.hardware.sim_arm import SimArmConfig, SimArmDriver
 from robograsp.nodes.arm_node import ArmNode, ArmNodeConfig
-from robograsp.nodes.sim_arm import SimArmConfig, SimArmDriver
 from robograsp.sim.robot_spec import load_robot_spec
 from teleop_app.app import TeleopApp
 from teleop_app.teleop.keyboard import is_command_message

@@ -238,7 +238,7 @@ def test_trainer_dataset_raises_the_named_error(files) -> None:  # type: ignore[
 
 
 def test_replay_reports_the_reason_and_stops(files) -> None:  # type: ignore[no-untyped-def]
-    from robograsp.nodes.sim_arm import SimArmConfig, build_twin
+    from robograsp.hardware.sim_arm import SimArmConfig, build_twin
     from robograsp.sim.robot_spec import load_robot_spec
     from teleop_app.dashboard.replay import EpisodePlayer
 

@@ -22,7 +22,7 @@ from teleop_app.control.loop_child import (
     SlotRobot,
     SlotXRInput,
 )
-from teleop_app.robots.sim import SimRobot
+from teleop_app.devices import sim_robot
 from teleop_app.teleop.safety import SafetyConfig
 
 
@@ -42,7 +42,7 @@ def test_the_loop_commands_only_while_the_apps_arm_state_is_fresh() -> None:
         "xr": shared.XR.size, "state": state_layout.size,
         "command": shared.arm_command_layout(n).size, "plan": shared.PLAN.size,
         "status": shared.STATUS.size})
-    twin = SimRobot(spec, "pick_big")  # only for a real arm state; its physics is not run
+    twin = sim_robot(spec, "pick_big")  # only for a real arm state; its physics is not run
     twin.connect()
     arm = twin.read_state()
     twin.disconnect()

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robograsp.collect import ACTION_LAYOUT
+from robograsp.actions import ACTION_LAYOUT
 from robograsp.data.meta import CameraInfo, EpisodeMeta
 from robograsp.data.reader import EpisodeReader
 from robograsp.sim.observe import observe

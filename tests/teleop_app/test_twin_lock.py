@@ -13,12 +13,13 @@ import pytest
 from robograsp.errors import ConfigError
 from robograsp.sim.robot_spec import load_robot_spec
 from teleop_app.dashboard.dashboard import SCENE_HZ, SCENE_TAB_BUDGET, scene_every
-from teleop_app.robots.sim import SimRobot
+from teleop_app.devices import sim_robot
+from teleop_app.devices.robot import Robot
 
 
 @pytest.fixture
-def robot() -> Iterator[SimRobot]:
-    sim = SimRobot(load_robot_spec("rg6"), "pick_big")
+def robot() -> Iterator[Robot]:
+    sim = sim_robot(load_robot_spec("rg6"), "pick_big")
     sim.connect()
     yield sim
     sim.disconnect()
@@ -33,7 +34,7 @@ def _wait_for(predicate: Callable[[], bool], timeout: float = 3.0) -> bool:
     return False
 
 
-def test_a_command_returns_while_another_thread_holds_the_twin(robot: SimRobot) -> None:
+def test_a_command_returns_while_another_thread_holds_the_twin(robot: Robot) -> None:
     """A dashboard or camera thread preempted with the lock held must not stall a tick."""
     held, release = threading.Event(), threading.Event()
     outcome: list[bool] = []
@@ -57,7 +58,7 @@ def test_a_command_returns_while_another_thread_holds_the_twin(robot: SimRobot) 
     assert _wait_for(lambda: robot.read_state().q[0] > q0[0] + 0.15)
 
 
-def test_a_bad_command_raises_in_the_caller(robot: SimRobot) -> None:
+def test_a_bad_command_raises_in_the_caller(robot: Robot) -> None:
     q = robot.twin.arm_qpos()
     with pytest.raises(ConfigError, match="finite values"):
         robot.command(q[:-1], 0.0)
@@ -69,7 +70,7 @@ def test_a_bad_command_raises_in_the_caller(robot: SimRobot) -> None:
         robot.command(q, float("inf"))
 
 
-def test_a_reset_forgets_the_last_command(robot: SimRobot) -> None:
+def test_a_reset_forgets_the_last_command(robot: Robot) -> None:
     """The arm returns home on a reset; an old target must not pull it away again."""
     home = robot.twin.arm_qpos()
     away = home.copy()

@@ -18,7 +18,7 @@ import pyrealsense2 as rs
 
 from robograsp.errors import ConfigError, RoboGraspError
 from robograsp.geometry import FloatArray
-from robograsp.nodes.camera_node import CameraImage, CameraSource
+from robograsp.hardware.camera import CameraImage, CameraSource
 
 
 class RealSenseError(RoboGraspError):
