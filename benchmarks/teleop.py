@@ -50,16 +50,18 @@ async def _stream(app: TeleopApp, rate: float, seconds: float) -> None:
                 await asyncio.sleep(delay)
 
 
-def _app(tmp: Path, fps: float, dashboard: bool) -> TeleopApp:
+def _app(tmp: Path, fps: float, dashboard: bool, pose_ticks: bool = True) -> TeleopApp:
     app = TeleopApp(AppConfig(task="pick_big", xr_http=True, port=_port(), xr_port=_port(),
-                              out=tmp / "rec", cert_dir=tmp / "certs", fps=fps))
+                              out=tmp / "rec", cert_dir=tmp / "certs", fps=fps,
+                              pose_ticks=pose_ticks))
     app.start(dashboard=dashboard)
     return app
 
 
-def bench_latency(tmp: Path, seconds: float) -> dict[str, object]:
+def bench_latency(tmp: Path, seconds: float, pose_ticks: bool = True) -> dict[str, object]:
+    """pose_ticks=False: each pose waits for the loop's next slot (before issue 21)."""
     results: dict[str, object] = {}
-    app = _app(tmp, fps=10.0, dashboard=True)
+    app = _app(tmp, fps=10.0, dashboard=True, pose_ticks=pose_ticks)
     try:
         for rate in (90.0, 120.0):
             updates0, t0 = app.dashboard.scene_updates, time.monotonic()
@@ -72,6 +74,10 @@ def bench_latency(tmp: Path, seconds: float) -> dict[str, object]:
                 "latency_ms_p50": status.latency_ms_p50,
                 "latency_ms_p99": status.latency_ms_p99,
                 "link_ms_p99": status.link_ms_p99,
+                # Arrival on the server -> robot.command returned: the end-to-end figure.
+                "pose_to_command_ms_p50": status.pose_to_command_ms_p50,
+                "pose_to_command_ms_p99": status.pose_to_command_ms_p99,
+                "poses_answered": status.poses_answered,
                 "loop_hz": status.loop_hz,
                 "loop_jitter_ms_p99": status.jitter_ms_p99,
                 "dashboard_hz": (app.dashboard.scene_updates - updates0) / elapsed,
@@ -100,14 +106,16 @@ def bench_recording(tmp: Path, seconds: float) -> dict[str, object]:
 
 
 def markdown(latency: dict[str, object], recording: dict[str, object]) -> str:
-    lines = ["| input rate | latency p50 | latency p99 | loop rate | loop jitter p99 | "
-             "dashboard 3D updates |", "|---|---|---|---|---|---|"]
-    for rate, r in latency.items():
-        if not isinstance(r, dict):
+    lines = ["| pose handling | input rate | pose → robot.command p50 | p99 | loop rate | "
+             "loop jitter p99 | dashboard 3D updates |", "|---|---|---|---|---|---|---|"]
+    for mode, runs in latency.items():
+        if not isinstance(runs, dict):
             continue
-        lines.append(f"| {rate} | {r['latency_ms_p50']:.2f} ms | {r['latency_ms_p99']:.2f} ms | "
-                     f"{r['loop_hz']:.0f} Hz | {r['loop_jitter_ms_p99']:.2f} ms | "
-                     f"{r['dashboard_hz']:.1f} Hz |")
+        for rate, r in runs.items():
+            lines.append(
+                f"| {mode} | {rate} | {r['pose_to_command_ms_p50']:.2f} ms | "
+                f"{r['pose_to_command_ms_p99']:.2f} ms | {r['loop_hz']:.0f} Hz | "
+                f"{r['loop_jitter_ms_p99']:.2f} ms | {r['dashboard_hz']:.1f} Hz |")
     lines += ["", f"Recording {recording['cameras']} cameras at {recording['fps']:.0f} fps "
               f"(320x240) for {recording['seconds']:.0f} s: {recording['frames']} steps "
               f"recorded of ~{recording['expected_frames']}, {recording['dropped']} dropped, "
@@ -123,7 +131,9 @@ def main() -> int:
     machine = machine_info()
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
-        latency = bench_latency(Path(tmp), seconds)
+        # The same run, both ways: answered at once (the default) and at the next slot.
+        latency = {"at once": bench_latency(Path(tmp), seconds, pose_ticks=True),
+                   "next slot": bench_latency(Path(tmp), seconds, pose_ticks=False)}
         recording = bench_recording(Path(tmp), seconds)
     # 1-min load average before and after: other processes on the machine skew timings.
     machine["loadavg_1min"] = [load_before, os.getloadavg()[0]]

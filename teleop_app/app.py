@@ -91,7 +91,8 @@ class TeleopApp:
         self.rig: CameraRig = build_rig(cfg.camera_kind, self.robot, ctx)
         self.xr = XRInput(on_button=self._on_xr_button)
         self.safety_config = SafetyConfig()
-        loop_config = LoopConfig(rate_hz=cfg.control_hz, realtime_priority=cfg.loop_priority)
+        loop_config = LoopConfig(rate_hz=cfg.control_hz, realtime_priority=cfg.loop_priority,
+                                 pose_ticks=cfg.pose_ticks)
         self.loop: ControlLoop | LoopProcess
         if cfg.loop_process:
             self.loop = LoopProcess(self.robot, cfg.robot, self.xr, self.safety_config,
@@ -352,6 +353,10 @@ class TeleopApp:
             "gc_full_pause_ms_max": round(self.gc_pauses.max_ms, 2),
             "loop_scheduling": self.loop.scheduling,
             "loop_link_ms_p99": round(loop.link_ms_p99, 3),
+            # A headset pose's arrival -> the joint command it gave handed to the robot.
+            "pose_to_command_ms_p50": round(loop.pose_to_command_ms_p50, 3),
+            "pose_to_command_ms_p99": round(loop.pose_to_command_ms_p99, 3),
+            "loop_pose_ticks": loop.pose_ticks,
             "loop_pid": self.loop.pid if isinstance(self.loop, LoopProcess) else None,
             "recording": rec.recording,
             "frames": rec.frames,

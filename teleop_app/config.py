@@ -56,6 +56,7 @@ class AppConfig:
     control_hz: float = 200.0
     loop_priority: int = 10  # SCHED_FIFO priority of the control loop thread (0: normal)
     loop_process: bool = True  # the loop in a process of its own (False: a thread in the app)
+    pose_ticks: bool = True  # answer each headset pose at once (False: at the next slot)
     seed: int = 0
     image_width: int = 320
     image_height: int = 240

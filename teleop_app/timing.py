@@ -34,19 +34,23 @@ class FixedRate:
         """How late [s] the current slot started (call at the top of the loop body)."""
         return self._clock() - self._next
 
-    def sleep(self) -> None:
+    def advance(self) -> float:
+        """Move to the next slot and return how long [s] to wait for it (at least
+        `min_sleep`); for a caller that waits on something else meanwhile."""
         self._next += self.period
-        now = self._clock()
-        delay = self._next - now
+        delay = self._next - self._clock()
         if delay > 0:
-            self._sleep(max(delay, self.min_sleep))
-            return
+            return max(delay, self.min_sleep)
         if -delay > self.period:
             missed = int(-delay / self.period)
             self.skipped += missed
             self._next += missed * self.period
-        if self.min_sleep > 0:
-            self._sleep(self.min_sleep)
+        return self.min_sleep
+
+    def sleep(self) -> None:
+        delay = self.advance()
+        if delay > 0:
+            self._sleep(delay)
 
 
 class RateMeter:

@@ -1,8 +1,12 @@
 """The control loop: newest teleop input -> clutch -> safety filter -> IK -> robot.
 
-Runs on its own thread at a fixed rate (default 200 Hz), decoupled from the pose stream:
-each tick uses only the newest pose, so a burst of messages never builds a backlog, and
-a silent stream is noticed by the watchdog within one tick of `stale_after`.
+Runs on its own thread at a fixed rate (default 200 Hz): the robot gets a command every
+period whatever the inputs do, and a silent stream is noticed by the watchdog within one
+tick of `stale_after`. A headset pose does not wait for the next slot: its arrival wakes
+the loop, which runs one extra tick at once (`pose_ticks`), so the pose becomes a joint
+command in well under a period. Each tick uses only the newest pose, so a burst never
+builds a backlog, and every tick's limits use the time since the previous tick (never
+more than a period), so extra ticks never let the arm move faster than the limits.
 """
 
 from __future__ import annotations
@@ -53,6 +57,8 @@ class LoopConfig:
     motion_scale: float = 1.0
     follow_rotation: bool = False
     realtime_priority: int = 0
+    # Answer each headset pose at once (an extra tick) instead of at the next slot.
+    pose_ticks: bool = True
 
     def __post_init__(self) -> None:
         if not 50.0 <= self.rate_hz <= 1000.0:
@@ -62,6 +68,7 @@ class LoopConfig:
 
 
 MIN_SLEEP_S = 1e-4
+MIN_TICK_S = 1e-4  # [s] the shortest dt a tick's limits use
 
 
 def set_realtime(priority: int) -> str:
@@ -97,6 +104,12 @@ class LoopStatus:
     tick_ms_p99: float  # how long a tick's work took, same window [ms]
     skipped_slots: int  # ticks given up since start because the loop was > 1 period behind
     link_ms_p99: float = 0.0  # loop process -> robot.command in the app [ms] (0 in-process)
+    # A headset pose's arrival on the server -> the joint command it gave handed to the
+    # robot (in-process: the same as latency) [ms].
+    pose_to_command_ms_p50: float = 0.0
+    pose_to_command_ms_p99: float = 0.0
+    pose_ticks: int = 0  # extra ticks run at once for an arriving pose, since start
+    poses_answered: int = 0  # headset poses that each gave a joint command, since start
 
 
 class ControlLoop:
@@ -137,6 +150,10 @@ class ControlLoop:
         self.jitter_ms: list[float] = []
         self.tick_ms: list[float] = []
         self._schedule: FixedRate | None = None
+        self._last_tick: float | None = None  # time.monotonic() of the previous tick
+        self.pose_ticks = 0
+        self.poses_answered = 0
+        self._pose = threading.Event()  # set when a pose arrives (in-process loop)
 
     # --- inputs from the dashboard ------------------------------------------------------
     def set_gizmo_target(self, position: FloatArray) -> None:
@@ -208,14 +225,25 @@ class ControlLoop:
     # --- lifecycle ----------------------------------------------------------------------
     def start(self) -> None:
         self._running.set()
+        if self.config.pose_ticks:
+            self.xr.on_frame = lambda _frame: self._pose.set()
         self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
         self._running.clear()
+        self._pose.set()  # end a wait for a pose at once
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
+
+    def _wait_for_pose(self, timeout: float) -> bool:
+        """Wait up to `timeout` [s]; True if a pose arrived meanwhile (the loop process
+        waits on its pipe instead: loop_child.py)."""
+        if not self._pose.wait(timeout):
+            return False
+        self._pose.clear()
+        return self._running.is_set()
 
     def _run(self) -> None:
         self.scheduling = set_realtime(self.config.realtime_priority)
@@ -223,17 +251,36 @@ class ControlLoop:
         min_sleep = MIN_SLEEP_S if self.scheduling.startswith("SCHED_FIFO") else 0.0
         rate = self._schedule = FixedRate(self.config.rate_hz, min_sleep=min_sleep)
         while self._running.is_set():
-            start = time.monotonic()
             self.jitter_ms.append(rate.lateness() * 1000.0)
-            try:
-                self.tick(rate.period)
-            except RoboGraspError:
-                self.safety.hold("error")
-            self.tick_ms.append((time.monotonic() - start) * 1000.0)
+            self._timed_tick(rate.period, scheduled=True)
             if len(self.jitter_ms) > 2000:
                 del self.jitter_ms[:1000]
                 del self.tick_ms[:1000]
-            rate.sleep()
+            delay = rate.advance()
+            if not self.config.pose_ticks:
+                time.sleep(delay)
+                continue
+            # Until the next slot, answer each arriving pose at once.
+            deadline = time.monotonic() + delay
+            while self._running.is_set():
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or not self._wait_for_pose(remaining):
+                    break
+                self.pose_ticks += 1
+                self._timed_tick(rate.period, scheduled=False)
+
+    def _timed_tick(self, period: float, scheduled: bool) -> None:
+        start = time.monotonic()
+        # The time since the last tick, never more than a period: a late tick does not
+        # catch up, and an extra tick moves the arm only as far as its share of time.
+        last = self._last_tick
+        dt = period if last is None else min(period, max(start - last, MIN_TICK_S))
+        self._last_tick = start
+        try:
+            self.tick(dt, start, scheduled=scheduled)
+        except RoboGraspError:
+            self.safety.hold("error")
+        self.tick_ms.append((time.monotonic() - start) * 1000.0)
 
     # --- one tick -----------------------------------------------------------------------
     def _xr_desired(self, now: float) -> tuple[Pose | None, float | None, float, float | None]:
@@ -271,12 +318,13 @@ class ControlLoop:
         self._last_frame_used = received.received
         return self.clutch.target(hand_pos, hand_rot), controller.button(TRIGGER), age, fresh
 
-    def tick(self, dt: float, now: float | None = None) -> None:
-        """One control period: choose the desired target, filter it, solve IK, command."""
+    def tick(self, dt: float, now: float | None = None, scheduled: bool = True) -> None:
+        """One control period: choose the desired target, filter it, solve IK, command.
+        scheduled=False: an extra tick for an arriving pose (not counted in the rate)."""
         now = time.monotonic() if now is None else now
         with self._lock:
             if not self.robot.ready:
-                self._offline(now)
+                self._offline(now, scheduled)
                 return
             if self.arm_lost:
                 # Back: start from where the arm is now (a restarted node may be elsewhere),
@@ -309,23 +357,30 @@ class ControlLoop:
             self.gripper = float(gripper)
             self.source = source
             q = self.ik.step(commanded, dt)
-            self.robot.command(q, self.gripper)
+            self._command(q, self.gripper, fresh)
             if fresh is not None:
+                self.poses_answered += 1
                 self._latencies.append(time.monotonic() - fresh)
                 if len(self._latencies) > 2000:
                     del self._latencies[:1000]
             self.ik_error = self.ik.position_error(commanded)
             self.ticks += 1
-        self._rate.tick(now)
+        if scheduled:
+            self._rate.tick(now)
 
-    def _offline(self, now: float) -> None:
+    def _command(self, q: FloatArray, gripper: float, answers: float | None) -> None:
+        """answers: the arrival time of the pose this command is the first to follow."""
+        self.robot.command(q, gripper)
+
+    def _offline(self, now: float, scheduled: bool = True) -> None:
         """The arm is missing or stale: disengage, forget pending targets, send nothing."""
         self.clutch.release()
         self._gizmo_target = None
         self.safety.hold("arm offline")
         self.source = "none"
         self.arm_lost = True
-        self._rate.tick(now)
+        if scheduled:
+            self._rate.tick(now)
 
     def _gizmo_step_towards(self, target: Pose) -> Pose:
         # A dragged gizmo may be far from the arm, legitimately; feed the filter a point
@@ -358,4 +413,7 @@ class ControlLoop:
             jitter_ms_p99=float(np.percentile(jitter, 99)) if jitter else 0.0,
             tick_ms_p99=float(np.percentile(work, 99)) if work else 0.0,
             skipped_slots=self._schedule.skipped if self._schedule is not None else 0,
+            pose_to_command_ms_p50=float(np.percentile(lat_ms, 50)),
+            pose_to_command_ms_p99=float(np.percentile(lat_ms, 99)),
+            pose_ticks=self.pose_ticks, poses_answered=self.poses_answered,
         )

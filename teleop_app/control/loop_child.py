@@ -4,7 +4,9 @@ Why a process: the app's threads (viser serving dashboard tabs, the recorder, th
 servers) share one GIL, and five dashboard tabs cost a 200 Hz loop in the app 2-5 ticks a
 second (docs/reliability.md). Here the loop has an interpreter of its own; it reads the
 newest headset frame, arm state and policy plan from `shared.Slot`s, writes its joint
-target into one, and wakes the app's link thread, which hands the target to the robot.
+target into one, and wakes the app's link thread, which hands the target to the robot. The
+app wakes it in turn through a pipe when a headset pose arrives, so the pose is answered
+at once rather than at the next slot (control/loop.py).
 
 It never waits on the app: a stalled or dead app shows as an arm state that stops being
 refreshed, and after `STATE_STALE_AFTER` the loop treats the arm as offline (it holds and
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import gc
 import os
+import select
 import signal
 import sys
 import time
@@ -95,10 +98,11 @@ class SlotRobot:
         return RobotState(q=layout.get(row, "q").copy(), gripper=layout.scalar(row, "gripper"),
                           ee_pose=Pose.make(ee[:3], ee[3:]), stamp=layout.scalar(row, "stamp"))
 
-    def command(self, q: FloatArray, gripper: float) -> None:
+    def command(self, q: FloatArray, gripper: float, answers: float | None = None) -> None:
         target = checked_target(self.spec, q, gripper)
         self._command.write(self._command_layout.pack(
-            epoch=self.epoch, written=time.monotonic(), gripper=float(gripper), q=target))
+            epoch=self.epoch, written=time.monotonic(), answers=answers or 0.0,
+            gripper=float(gripper), q=target))
         try:
             os.write(self._wake_fd, b"\x01")
         except BlockingIOError:
@@ -131,18 +135,39 @@ class ChildLoop(ControlLoop):
     """ControlLoop that takes its plan from a slot and reports through one, every tick."""
 
     def __init__(self, robot: SlotRobot, ik: IKController, xr: Any, safety: SafetyConfig,
-                 config: LoopConfig, plan: shared.Slot, status: shared.Slot) -> None:
+                 config: LoopConfig, plan: shared.Slot, status: shared.Slot,
+                 pose_fd: int | None = None) -> None:
         super().__init__(robot, ik, xr, safety, config)
         self.slot_robot = robot
+        self._pose_fd = pose_fd  # readable when the app has written a new headset pose
         self._plan_slot, self._status_slot = plan, status
         self._plan_version = -1.0
         self._stats: LoopStatus | None = None
         self._reports = 0  # ticks reported (`ticks` stands still while the arm is offline)
 
-    def tick(self, dt: float, now: float | None = None) -> None:
+    def tick(self, dt: float, now: float | None = None, scheduled: bool = True) -> None:
         self._read_plan()
-        super().tick(dt, now)
+        super().tick(dt, now, scheduled)
         self._write_status()
+
+    def _command(self, q: FloatArray, gripper: float, answers: float | None) -> None:
+        self.slot_robot.command(q, gripper, answers)
+
+    def _wait_for_pose(self, timeout: float) -> bool:
+        fd = self._pose_fd
+        if fd is None:
+            time.sleep(timeout)
+            return False
+        readable, _, _ = select.select([fd], [], [], timeout)
+        if not readable:
+            return False
+        try:
+            if not os.read(fd, 4096):  # the app closed its end: wait on the clock alone
+                self._pose_fd = None
+                return False
+        except BlockingIOError:
+            return False
+        return self._running.is_set()
 
     def resync_to(self, epoch: int) -> None:
         """The app reset the scene (and wrote the new state first): re-seed from it, and
@@ -182,20 +207,20 @@ class ChildLoop(ControlLoop):
             latency_ms_p50=stats.latency_ms_p50, latency_ms_p99=stats.latency_ms_p99,
             jitter_ms_p99=stats.jitter_ms_p99, tick_ms_p99=stats.tick_ms_p99,
             skipped_slots=stats.skipped_slots, ticks=self.ticks, taken_over=self._taken_over,
-            written=time.monotonic()))
+            pose_ticks=self.pose_ticks, written=time.monotonic()))
 
 
 def _index(names: tuple[str, ...], name: str) -> int:
     return names.index(name) if name in names else -1
 
 
-def main(conn: Connection, wake_fd: int, memory_fd: int) -> None:
+def main(conn: Connection, wake_fd: int, memory_fd: int, pose_fd: int | None = None) -> None:
     """The process's entry point: the first message on `conn` is the ChildConfig."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the app's; it stops us in order
     try:
         config: ChildConfig = conn.recv()
         table = shared.SlotTable(memory_fd, config.slot_sizes)
-        loop = _build(config, table, wake_fd)
+        loop = _build(config, table, wake_fd, pose_fd)
     except (EOFError, OSError):
         return  # the app went away before we started
     except Exception:  # noqa: BLE001 - reported to the app, which raises it at start
@@ -213,14 +238,17 @@ def main(conn: Connection, wake_fd: int, memory_fd: int) -> None:
         loop.stop()
 
 
-def _build(config: ChildConfig, table: shared.SlotTable, wake_fd: int) -> ChildLoop:
+def _build(config: ChildConfig, table: shared.SlotTable, wake_fd: int,
+           pose_fd: int | None = None) -> ChildLoop:
     spec = load_robot_spec(config.robot)
     os.set_blocking(wake_fd, False)
+    if pose_fd is not None:
+        os.set_blocking(pose_fd, False)
     robot = SlotRobot(spec, table["state"], table["command"], wake_fd)
     robot.connect()
     xr = SlotXRInput(config.hand, table["xr"])
     return ChildLoop(robot, IKController(spec), xr, config.safety, config.loop,
-                     table["plan"], table["status"])
+                     table["plan"], table["status"], pose_fd)
 
 
 def _serve(loop: ChildLoop, conn: Connection) -> None:
@@ -252,4 +280,5 @@ def _serve(loop: ChildLoop, conn: Connection) -> None:
 
 
 if __name__ == "__main__":
-    main(Connection(int(sys.argv[1])), int(sys.argv[2]), int(sys.argv[3]))
+    main(Connection(int(sys.argv[1])), int(sys.argv[2]), int(sys.argv[3]),
+         int(sys.argv[4]) if len(sys.argv) > 4 else None)

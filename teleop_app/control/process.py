@@ -1,6 +1,6 @@
 """The app's side of the control-loop process (teleop_app/control/loop_child.py).
 
-    XRInput.push ──► xr slot ───────┐
+    XRInput.push ──► xr slot + pose pipe ─┐
     link thread: robot state ► slot ├──► loop process: clutch ► safety ► IK ──► command slot
     PolicyRunner.set_plan ► slot ───┘        (its own GIL, SCHED_FIFO)          │ + wake pipe
     dashboard / keys ► command pipe ─┘                                           ▼
@@ -83,13 +83,20 @@ class LoopProcess:
         self.pid: int | None = None
         self.failure: str | None = None  # why the process is gone, once it is
         self._link_ms: list[float] = []
+        self._pose_ms: list[float] = []  # pose arrival -> robot.command returned [ms]
+        self._poses_answered = 0
+        self._pose_wake: int | None = None  # written after each pose: the child answers it
+        self._pose_lock = threading.Lock()
 
     # --- lifecycle ----------------------------------------------------------------------
     def start(self) -> None:
         self._write_state()
         ours, theirs = socket.socketpair()
         wake_read, wake_write = os.pipe()
-        fds = (theirs.fileno(), wake_write, self._table.fd)
+        pose_read, pose_write = os.pipe()
+        os.set_blocking(pose_write, False)  # never block the XR server on a busy child
+        self._pose_wake = pose_write  # closed by stop(), whatever happens below
+        fds = (theirs.fileno(), wake_write, self._table.fd, pose_read)
         try:
             # A fresh interpreter (not fork: the app has threads; not multiprocessing's
             # spawn: it would re-import the caller's __main__). Only the child keeps its
@@ -100,6 +107,7 @@ class LoopProcess:
         finally:
             theirs.close()
             os.close(wake_write)
+            os.close(pose_read)
         self._conn, self._wake_fd = Connection(ours.detach()), wake_read
         self._table.close_fd()
         # The link runs from now on: the arm state stays fresh while the child starts, so
@@ -142,6 +150,10 @@ class LoopProcess:
         if self._wake_fd is not None:
             os.close(self._wake_fd)
             self._wake_fd = None
+        with self._pose_lock:  # never a write to a closed (or reused) descriptor
+            if self._pose_wake is not None:
+                os.close(self._pose_wake)
+                self._pose_wake = None
 
     @property
     def alive(self) -> bool:
@@ -216,6 +228,7 @@ class LoopProcess:
     def status(self) -> LoopStatus:
         row = self._slots["status"].read()
         link = np.array(self._link_ms[-2000:]) if self._link_ms else np.zeros(1)
+        pose = np.array(self._pose_ms[-500:]) if self._pose_ms else np.zeros(1)
         if row is None:
             row = shared.STATUS.pack(commanded=self._initial.as_array(), safety_state=1)
         s = shared.STATUS
@@ -235,7 +248,10 @@ class LoopProcess:
             latency_ms_p99=value("latency_ms_p99"), rejected_jumps=int(value("rejected_jumps")),
             jitter_ms_p99=value("jitter_ms_p99"), tick_ms_p99=value("tick_ms_p99"),
             skipped_slots=int(value("skipped_slots")),
-            link_ms_p99=float(np.percentile(link, 99)))
+            link_ms_p99=float(np.percentile(link, 99)),
+            pose_to_command_ms_p50=float(np.percentile(pose, 50)),
+            pose_to_command_ms_p99=float(np.percentile(pose, 99)),
+            pose_ticks=int(value("pose_ticks")), poses_answered=self._poses_answered)
 
     # --- the pipes ----------------------------------------------------------------------
     def _send(self, *message: Any) -> None:
@@ -277,6 +293,14 @@ class LoopProcess:
                 squeeze=controller.button(SQUEEZE), trigger=controller.button(TRIGGER),
                 received=received.received, source=source)
         self._slots["xr"].write(row)
+        if not self.config.pose_ticks:
+            return
+        with self._pose_lock:
+            if self._pose_wake is not None:
+                try:
+                    os.write(self._pose_wake, b"\x01")
+                except OSError:
+                    pass  # full (the child is far behind: it reads the newest anyway) or gone
 
     def _write_state(self) -> None:
         robot = self.robot
@@ -327,9 +351,16 @@ class LoopProcess:
             self.robot.command(layout.get(row, "q"), layout.scalar(row, "gripper"))
         except RoboGraspError:
             return  # refused by the robot (disconnecting)
-        self._link_ms.append((time.monotonic() - layout.scalar(row, "written")) * 1000.0)
+        now = time.monotonic()
+        self._link_ms.append((now - layout.scalar(row, "written")) * 1000.0)
+        answers = layout.scalar(row, "answers")
+        if answers > 0:
+            self._poses_answered += 1
+            self._pose_ms.append((now - answers) * 1000.0)
         if len(self._link_ms) > 4000:
             del self._link_ms[:2000]
+        if len(self._pose_ms) > 2000:
+            del self._pose_ms[:1000]
 
     def _lost(self) -> None:
         code = None

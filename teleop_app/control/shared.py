@@ -142,9 +142,10 @@ def arm_state_layout(n_joints: int) -> Layout:
     return Layout.of(ready=1, written=1, stamp=1, gripper=1, ee=7, q=n_joints)
 
 
-# A joint target (loop -> app); epoch: the resync it was computed after.
+# A joint target (loop -> app); epoch: the resync it was computed after; answers: the
+# arrival (time.monotonic()) of the headset pose it is the first to follow, 0 if none.
 def arm_command_layout(n_joints: int) -> Layout:
-    return Layout.of(epoch=1, written=1, gripper=1, q=n_joints)
+    return Layout.of(epoch=1, written=1, answers=1, gripper=1, q=n_joints)
 
 
 # A policy run's current action (app -> loop), see control/loop.py Plan.
@@ -153,4 +154,4 @@ PLAN = Layout.of(present=1, has_pos=1, pos=3, gripper=1, stamp=1, period=1, gene
 STATUS = Layout.of(
     commanded=7, gripper=1, engaged=1, source=1, safety_state=1, rejected_jumps=1,
     ik_error_mm=1, loop_hz=1, latency_ms_p50=1, latency_ms_p99=1, jitter_ms_p99=1,
-    tick_ms_p99=1, skipped_slots=1, ticks=1, taken_over=1, written=1)
+    tick_ms_p99=1, skipped_slots=1, ticks=1, taken_over=1, pose_ticks=1, written=1)
