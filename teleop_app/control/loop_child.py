@@ -40,7 +40,10 @@ from teleop_app.teleop.xr_input import ReceivedFrame
 from teleop_app.teleop.xr_messages import SQUEEZE, TRIGGER, XRController, XRFrame, XRPose
 
 STATE_STALE_AFTER = 0.5  # [s] without a fresh arm state from the app: the arm is offline
-STATS_EVERY = 10  # ticks between refreshes of the percentiles in the status slot
+# Scheduled ticks between refreshes of the percentiles in the status slot (5 Hz at 200 Hz:
+# the dashboard shows them at about that rate). They cost 0.3-0.6 ms, on the loop's thread
+# after its command, and a pose arriving meanwhile waits for them.
+STATS_EVERY = 40
 SOURCES = ("none", "xr", "gizmo", "policy")
 SAFETY_STATES = ("ok", "hold", "stale", "rejected", "jump rejected", "speed limited",
                  "at workspace limit", "error", "arm offline")
@@ -148,7 +151,7 @@ class ChildLoop(ControlLoop):
     def tick(self, dt: float, now: float | None = None, scheduled: bool = True) -> None:
         self._read_plan()
         super().tick(dt, now, scheduled)
-        self._write_status()
+        self._write_status(scheduled)
 
     def _command(self, q: FloatArray, gripper: float, answers: float | None) -> None:
         self.slot_robot.command(q, gripper, answers)
@@ -191,10 +194,11 @@ class ChildLoop(ControlLoop):
                            p.scalar(row, "gripper"), p.scalar(row, "stamp"),
                            p.scalar(row, "period"), int(p.scalar(row, "generation"))))
 
-    def _write_status(self) -> None:
-        if self._reports % STATS_EVERY == 0 or self._stats is None:
+    def _write_status(self, scheduled: bool = True) -> None:
+        if self._stats is None or (scheduled and self._reports % STATS_EVERY == 0):
             self._stats = self.status()
-        self._reports += 1
+        if scheduled:
+            self._reports += 1
         stats = self._stats
         with self._lock:
             commanded, gripper, engaged = self.safety.commanded, self.gripper, self.clutch.engaged
