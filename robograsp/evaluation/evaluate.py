@@ -57,6 +57,7 @@ class EvalConfig:
     device: str = "cpu"
     inference_steps: int | None = None  # DDIM steps at act() (default: the checkpoint's)
     action_steps: int | None = None  # actions executed per chunk (default: the checkpoint's)
+    gripper: str = "latch"  # the run-time gripper rule (robograsp/actions.py), or "raw"
     placements: str = "seen"  # PLACEMENT_SPLITS
     scene: SceneConfig = field(default_factory=SceneConfig)
 
@@ -120,6 +121,7 @@ class EvalResult:
     rollouts: list[dict] = field(default_factory=list)
     wall_s: float = 0.0
     placements: str = "seen"
+    gripper: str = "latch"  # the run-time gripper rule the rollouts executed
 
     def total(self) -> TargetReport:
         t = TargetReport()
@@ -139,7 +141,7 @@ class EvalResult:
         total = self.total()
         return {"checkpoint": self.checkpoint, "policy": self.policy, "task": self.task,
                 "seed": self.seed, "placements": self.placements,
-                "box_source": self.box_source, "tsr": total.tsr,
+                "box_source": self.box_source, "gripper": self.gripper, "tsr": total.tsr,
                 "gsr": total.gsr, "episodes": total.episodes, "errors": total.errors,
                 "per_target": {k: v.to_json() for k, v in self.per_target.items()},
                 "rollouts": self.rollouts, "wall_s": self.wall_s}
@@ -163,7 +165,7 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
     t0 = time.perf_counter()
     policy = policy or Policy.load(cfg.checkpoint, device=cfg.device,
                                    num_inference_steps=cfg.inference_steps,
-                                   action_steps=cfg.action_steps)
+                                   action_steps=cfg.action_steps, gripper=cfg.gripper)
     if tuple(policy.action_layout) != ACTION_LAYOUT:
         raise ConfigError(f"{cfg.checkpoint}: action layout {policy.action_layout}; the twin "
                           f"evaluates {list(ACTION_LAYOUT)}")
@@ -182,7 +184,7 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
     ik = IKController(robot)
     show = sys.stderr.isatty() if progress is None else progress
     result = EvalResult(str(cfg.checkpoint), policy.kind, task.name, cfg.seed, "",
-                        placements=cfg.placements)
+                        placements=cfg.placements, gripper=getattr(policy, "gripper_mode", "raw"))
     bar = tqdm(range(cfg.episodes), desc=f"eval {policy.kind} {task.name}", unit="ep",
                disable=not show)
     for i in bar:

@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from robograsp.actions import GRIPPER_MODES, GripperLatch
 from robograsp.data.schema import NO_BOX
-from robograsp.errors import ConfigError
+from robograsp.errors import ConfigError, unknown_choice
 from robograsp.policies import checkpoint
 from robograsp.policies.config import PolicyConfig, config_from_dict
 from robograsp.policies.features import box_features, center_crop, low_dim, resize_image
@@ -45,7 +46,9 @@ class PolicyObservation:
 class Policy:
     def __init__(self, state: dict, device: str | torch.device = "cpu",
                  seed: int = 0, num_inference_steps: int | None = None,
-                 action_steps: int | None = None) -> None:
+                 action_steps: int | None = None, gripper: str = "latch") -> None:
+        """gripper: "latch" (the gripper command made decisive: robograsp/actions.py
+        GripperLatch, the default) or "raw" (the model's command as predicted)."""
         where = state.get("path", "checkpoint")
         self.config: PolicyConfig = config_from_dict(PolicyConfig, state["policy_config"], where)
         if num_inference_steps is not None:
@@ -69,6 +72,11 @@ class Policy:
         self.action_normalizer = MinMaxNormalizer.from_state_dict(state["normalizers"]["action"])
         self.low_dim_normalizer = MinMaxNormalizer.from_state_dict(
             state["normalizers"]["low_dim"])
+        if gripper not in GRIPPER_MODES:
+            raise ConfigError(unknown_choice("gripper mode", gripper, GRIPPER_MODES))
+        self.gripper_mode = gripper
+        self._latch = GripperLatch() if gripper == "latch" and "gripper" in self.action_layout \
+            else None
         self._seed = seed
         self._history: deque[dict] = deque(maxlen=self.config.n_obs_steps)
         self._generator = torch.Generator(self.device)
@@ -78,9 +86,9 @@ class Policy:
     def load(cls, path: str | Path, device: str | torch.device = "cpu",
              expect_policy: str | None = None, seed: int = 0,
              num_inference_steps: int | None = None,
-             action_steps: int | None = None) -> Policy:
+             action_steps: int | None = None, gripper: str = "latch") -> Policy:
         return cls(checkpoint.load(path, expect_policy, map_location=device), device, seed,
-                   num_inference_steps, action_steps)
+                   num_inference_steps, action_steps, gripper)
 
     @property
     def kind(self) -> str:
@@ -93,6 +101,8 @@ class Policy:
     def reset(self, seed: int | None = None) -> None:
         """Forget the observation history; reseed the sampler (rollouts are repeatable)."""
         self._history.clear()
+        if self._latch is not None:
+            self._latch.reset()
         self._generator.manual_seed(self._seed if seed is None else seed)
 
     def _features(self, obs: PolicyObservation) -> dict:
@@ -128,7 +138,21 @@ class Policy:
         """Observe `obs` and plan: (n_action_steps, A) actions to execute from now on, in
         robot units, the first one for the current step."""
         self.observe(obs)
-        return self.predict_horizon()[self.config.n_obs_steps - 1:][:self.n_action_steps]
+        return self.plan()[1]
+
+    @torch.no_grad()
+    def plan(self) -> tuple[np.ndarray, np.ndarray]:
+        """For the current history: the whole predicted horizon (H, A), as predicted, and
+        the chunk to execute, (n_action_steps, A), with the gripper rule applied (what
+        act() returns; the app's policy runner plans with this too)."""
+        horizon = self.predict_horizon()
+        chunk = horizon[self.config.n_obs_steps - 1:][:self.n_action_steps].copy()
+        if self._latch is not None:
+            # In execution order: a chunk runs whole before the next plan.
+            g = self.action_layout.index("gripper")
+            for row in chunk:
+                row[g] = self._latch(float(row[g]))
+        return horizon, chunk
 
     @torch.no_grad()
     def predict_horizon(self) -> np.ndarray:

@@ -287,8 +287,7 @@ class PolicyRunner:
             else:
                 t0 = time.perf_counter()
                 policy.observe(obs)
-                horizon = policy.predict_horizon()
-                chunk = horizon[policy.config.n_obs_steps - 1:][:policy.n_action_steps]
+                horizon, chunk = policy.plan()  # the gripper rule applied, as in eval
                 self.infer_ms = (time.perf_counter() - t0) * 1000.0
                 self.horizon, self.chunk = horizon, chunk
                 queue.extend(chunk)

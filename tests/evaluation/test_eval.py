@@ -190,3 +190,31 @@ def test_a_detector_of_another_task_is_refused_before_any_rollout(
                      detector=tiny_detector)  # trained on PickGoods' classes
     with pytest.raises(ConfigError, match="lack target"):
         evaluate(cfg, progress=False)
+
+
+def test_the_gripper_rule_is_the_default_and_raw_is_the_models_command(
+        quick_runs: dict[str, Path]) -> None:
+    """Evaluation and the app load the same Policy: with the default latch, a gripper
+    command above its close threshold is executed as fully closed, and `raw` leaves the
+    model's prediction alone (robograsp/actions.py GripperLatch)."""
+    rng = np.random.default_rng(3)
+    latch = Policy.load(quick_runs["dp"], seed=3)
+    raw = Policy.load(quick_runs["dp"], seed=3, gripper="raw")
+    assert latch.gripper_mode == "latch" and raw.gripper_mode == "raw"
+    seen_latched = False
+    for _ in range(6):
+        obs = PolicyObservation(
+            {c: rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
+             for c in latch.config.cameras},
+            np.array([0.45, 0.0, 0.15, 0.0, 1.0, 0.0, 0.0]), float(rng.uniform()), None)
+        a, b = latch.act(obs), raw.act(obs)
+        np.testing.assert_allclose(a[:, :3], b[:, :3])  # the same model, the same draws
+        for g_latch, g_raw in zip(a[:, 3], b[:, 3]):
+            if g_raw > 0.75:
+                assert g_latch == 1.0
+            if g_latch == 1.0 and g_raw < 1.0:
+                seen_latched = True
+    raw_closes = int(np.sum(b[:, 3] > 0.75))
+    assert seen_latched or raw_closes == 0
+    with pytest.raises(Exception, match="gripper mode"):
+        Policy.load(quick_runs["dp"], gripper="soft")
