@@ -125,9 +125,11 @@ class TeleopApp:
                                data_roots=cfg.data_roots)
         self.hosts = HostRule(cfg.host, cfg.allow_hosts)  # who may call us by which name
         # The cameras in the headset (/video), annotated as on the dashboard.
+        # During a policy run, its plan too (the runner is built below; read per frame).
         self.video = XRVideo(lambda snap: camera_views(
             snap, self.live.latest() if self.live is not None else None,
-            self.robot.twin.task.class_names, self.session.prompt))
+            self.robot.twin.task.class_names, self.session.prompt,
+            self.runner.intent(), self.rig.intrinsics("front")))
         self.rig.add_listener(self.video.on_snapshot)
         self.xr_server = XRServer(cfg.host, cfg.xr_port, self.policy, self.xr, self.status,
                                   ssl_context, on_key=self._on_key, on_pose=self.pose_out,

@@ -12,7 +12,7 @@
   const GAP = 0.05;              // [m] between panels
 
   const HUD_W = 0.5;             // [m] width of the status board above the panels
-  const HUD_PX = [640, 256];     // its canvas: 5 lines of 34 px text, legible at 1.2 m
+  const HUD_PX = [640, 304];     // its canvas: up to 6 lines of 34 px text, legible at 1.2 m
 
   const state = window.__xrVideo = {
     received: 0, drawn: 0, visible: true, sizes: {}, lastId: 0, errors: 0,
@@ -33,7 +33,17 @@
       (s.rejected_messages ? ` · ${s.rejected_messages} bad msgs` : "");
     const prompt = s.prompt ? `prompt: ${s.prompt.name || "class " + s.prompt.class}` :
       `prompt: none · target ${s.target || "?"}`;
-    return [rec, s.engaged ? "clutch ENGAGED" : "clutch released", who, safety, prompt];
+    const lines = [rec, s.engaged ? "clutch ENGAGED" : "clutch released", who, safety, prompt];
+    // A policy run: what it is about to do (its plan is drawn on the front panel too).
+    const run = s.policy_run || {};
+    if (run.state === "policy" && run.plan) {
+      lines.push(`policy drives · ${run.plan.steps} steps planned · ` +
+        (run.plan.closes_in === null ? "gripper stays open" :
+          run.plan.closes_in === 0 ? "gripper closed" : `closes in ${run.plan.closes_in}`));
+    } else if (run.state === "operator") {
+      lines.push("policy paused: you took over (Resume on the dashboard)");
+    }
+    return lines;
   }
 
   function makeProgram(gl) {

@@ -1,6 +1,8 @@
 """What the operator sees drawn on the front camera, on the dashboard and in the headset:
 the live detector's boxes with confidences (the best one thick) or, without a detector,
-the twin's ground-truth boxes; then the operator's prompt box (magenta)."""
+the twin's ground-truth boxes; then the operator's prompt box (magenta); and during a
+policy run the policy's plan: its predicted tool path projected into the camera, a dot
+per planned step, cyan where it plans the gripper open and red where closed."""
 
 from __future__ import annotations
 
@@ -10,11 +12,16 @@ import cv2
 import numpy as np
 
 from robograsp.detection.draw import draw_boxes
+from robograsp.geometry import FloatArray
 from robograsp.prompt import PromptBox
 from robograsp.sim.observe import Observation
+from robograsp.tasks.grasp_box import project_points
 from teleop_app.perception.live_detector import LiveBoxes
 
 PROMPT_COLOUR = (255, 0, 255)
+PLAN_OPEN = (0, 220, 255)  # RGB: a planned step with the gripper open
+PLAN_CLOSED = (255, 40, 40)  # ... and closed (command above one half)
+PLAN_PATH = (255, 255, 255)
 
 
 def draw_prompt(image: np.ndarray, prompt: PromptBox | None) -> np.ndarray:
@@ -43,10 +50,35 @@ def annotate_front(image: np.ndarray, snapshot: Observation, live: LiveBoxes | N
     return draw_prompt(draw_detections(image, snapshot, live, names), prompt)
 
 
+def draw_plan(image: np.ndarray, plan: FloatArray | None, intrinsics: FloatArray,
+              cam_to_world: FloatArray) -> np.ndarray:
+    """A copy of `image` with a policy's plan drawn: `plan` (H, >= 4) rows of tool x, y, z
+    [m, base frame] and gripper command, projected with the camera's intrinsics (3, 3) and
+    camera-to-base pose (4, 4); steps behind the camera are left out."""
+    if plan is None or len(plan) == 0:
+        return image
+    out = np.ascontiguousarray(image).copy()
+    uv, depth = project_points(np.asarray(plan)[:, :3], intrinsics, cam_to_world)
+    seen = [(int(round(u)), int(round(v)), float(g))
+            for (u, v), d, g in zip(uv, depth, np.asarray(plan)[:, 3]) if d > 0]
+    if len(seen) > 1:
+        pts = np.array([(u, v) for u, v, _ in seen], np.int32).reshape(-1, 1, 2)
+        cv2.polylines(out, [pts], False, PLAN_PATH, 1, cv2.LINE_AA)
+    radius = max(2, out.shape[1] // 120)
+    for u, v, g in seen:
+        cv2.circle(out, (u, v), radius, PLAN_CLOSED if g > 0.5 else PLAN_OPEN, -1, cv2.LINE_AA)
+    return out
+
+
 def camera_views(snapshot: Observation, live: LiveBoxes | None, names: Sequence[str],
-                 prompt: PromptBox | None) -> dict[str, np.ndarray]:
-    """Every camera's image as the operator should see it (the front one annotated)."""
+                 prompt: PromptBox | None, plan: FloatArray | None = None,
+                 intrinsics: FloatArray | None = None) -> dict[str, np.ndarray]:
+    """Every camera's image as the operator should see it (the front one annotated; the
+    plan, when given, with the front camera's intrinsics)."""
     views = dict(snapshot.images)
     if "front" in views:
-        views["front"] = annotate_front(views["front"], snapshot, live, names, prompt)
+        front = annotate_front(views["front"], snapshot, live, names, prompt)
+        if plan is not None and intrinsics is not None and "front" in snapshot.extrinsics:
+            front = draw_plan(front, plan, intrinsics, snapshot.extrinsics["front"])
+        views["front"] = front
     return views

@@ -358,9 +358,29 @@ class PolicyRunner:
                                  box, names)
 
     # --- status -------------------------------------------------------------------------
+    def intent(self) -> np.ndarray | None:
+        """What the policy is about to do, while it drives: the chunk it executes (rows of
+        tool x, y, z and the gripper command, after the gripper rule) then the rest of the
+        predicted horizon; None while the operator has the arm or nothing runs."""
+        horizon, chunk = self.horizon, self.chunk
+        if self.state != "policy" or horizon is None or chunk is None:
+            return None
+        n_obs = self.policy.config.n_obs_steps if self.policy is not None else 1
+        rest = horizon[n_obs - 1 + len(chunk):]
+        return np.concatenate([chunk, rest]) if len(rest) else chunk
+
+    def _plan_status(self) -> dict[str, Any] | None:
+        plan = self.intent()
+        if plan is None:
+            return None
+        closing = np.flatnonzero(plan[:, 3] > 0.5)
+        return {"steps": int(len(plan)), "closes_in": int(closing[0]) if len(closing) else None,
+                "end": [round(float(v), 4) for v in plan[-1, :3]]}
+
     def status(self) -> dict[str, Any]:
         cfg = self._config
         return {
+            "plan": self._plan_status(),
             "state": self.state,
             "checkpoint": str(cfg.checkpoint) if cfg is not None else None,
             "policy": self.policy.kind if self.policy is not None else None,

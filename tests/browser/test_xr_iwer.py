@@ -311,6 +311,49 @@ def test_the_status_board_follows_the_app(teleop_app: Any, headset_video: Any) -
     board_has(f"prompt: {names[0]}", 4)
 
 
+
+@pytest.fixture(scope="module")
+def quick_policy(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """A RoboGrasp policy trained for a few steps on three PickBig demos (it need not be
+    good: the test is about what the headset shows while a policy drives)."""
+    from dataclasses import replace
+
+    from robograsp.collect import CollectConfig, collect
+    from robograsp.policies.config import preset
+    from robograsp.policies.train import train_policy
+
+    root = tmp_path_factory.mktemp("headset_policy")
+    collect(CollectConfig(task="pick_big", episodes=3, out=root / "episodes", seed=3),
+            progress=False)
+    p = preset("quick", "robograsp")
+    train_policy([root / "episodes"], p.policy,
+                 replace(p.train, steps=12, checkpoint_every=12, num_threads=1),
+                 root / "run", progress=False)
+    return root / "run"
+
+
+def test_the_board_shows_the_policys_plan_and_the_take_over(
+        teleop_app: Any, headset_video: Any, quick_policy: Any) -> None:
+    """During a policy run the board says the policy drives and what its plan does with the
+    gripper (the plan's path is drawn on the front panel: tests/teleop_app/
+    test_policy_run.py); the operator's grip takes over, and the board says so."""
+    from teleop_app.policy_run.runner import RunConfig
+
+    page, app = headset_video, teleop_app
+    app.app.runner.start(RunConfig(quick_policy))
+    try:
+        page.wait_for_function(
+            "(window.__xrHud.lines[5] || '').startsWith('policy drives')", timeout=60_000)
+        line = _board(page)[5]
+        assert "steps planned" in line and ("gripper" in line or "closes in" in line), line
+        _button(page, "squeeze", 1.0)  # the grip takes the arm, as on the dashboard
+        page.wait_for_function(
+            "(window.__xrHud.lines[5] || '').startsWith('policy paused')", timeout=10_000)
+        assert app.app.runner.state == "operator"
+        _button(page, "squeeze", 0.0)
+    finally:
+        app.app.runner.stop()
+
 AIM_RIGHT = """
 ([tx, ty, tz]) => {
   // Turn the right controller so that its ray (as the page computes it) points at T.

@@ -235,3 +235,40 @@ def test_take_over_by_the_gizmo_or_a_key_and_resume(app: TeleopApp, quick_run: P
     assert app.status()["source"] == "policy"
     app.runner.stop()
     assert app.runner.takeovers == 1
+
+
+def test_the_plan_is_drawn_on_the_front_panel_and_reported_while_the_policy_drives(
+        app: TeleopApp, quick_run: Path) -> None:
+    """The policy's intent as the operator sees it in the headset: its planned tool path on
+    the front camera (the /video panels' images, cyan dots where it plans the gripper open,
+    red where closed) and in the status (`policy_run.plan`); gone once the operator takes
+    over."""
+    from teleop_app.perception.overlay import PLAN_CLOSED, PLAN_OPEN, camera_views
+
+    app.runner.start(RunConfig(quick_run))
+    wait_for(lambda: app.runner.policy_steps >= 3 and app.runner.intent() is not None,
+             60.0, "a plan")
+    plan = app.runner.intent()
+    assert plan is not None and plan.shape[1] == 4
+    status = app.status()["policy_run"]["plan"]
+    assert status is not None and status["steps"] == len(plan)
+    snapshot = app.rig.latest()
+    assert snapshot is not None
+    shown = app.video.annotate(snapshot)["front"]
+    bare = camera_views(snapshot, None, app.robot.twin.task.class_names, None)["front"]
+    changed = np.any(shown != bare, axis=2)
+    dots = np.all(shown == PLAN_OPEN, axis=2) | np.all(shown == PLAN_CLOSED, axis=2)
+    assert dots.sum() >= 10, "no plan dots on the front panel"
+    assert changed.sum() >= dots.sum()
+    # The dots sit where the plan projects into the front camera.
+    from robograsp.tasks.grasp_box import project_points
+    uv, depth = project_points(plan[:, :3], app.rig.intrinsics("front"),
+                               snapshot.extrinsics["front"])
+    ys, xs = np.nonzero(dots)
+    first = uv[int(np.argmax(depth > 0))]
+    assert np.min(np.hypot(xs - first[0], ys - first[1])) < 3.0
+    # The operator takes over: no plan is shown or reported.
+    app.loop.set_gizmo_target(_commanded(app) + np.array([0.0, 0.0, 0.02]))
+    wait_for(lambda: app.runner.state == "operator", 5.0, "the take-over")
+    assert app.runner.intent() is None and app.status()["policy_run"]["plan"] is None
+    app.runner.stop()
