@@ -45,6 +45,7 @@ bench: install
 	$(PY) -m benchmarks.bus
 	$(PY) -m benchmarks.dashboard_clients
 	$(PY) -m benchmarks.xr_video
+	$(PY) -m benchmarks.four_cameras --out benchmarks/results_four_cameras.json
 
 # 30 minutes of a lab session's load on the twin (tests/reliability/soak.py; not in CI).
 soak: install

@@ -41,6 +41,11 @@ class CameraRig:
         self.fps = fps
         self._listeners: list[SnapshotListener] = []
         self._newest: dict[str, CameraImage] = {}  # per camera, the last good image
+        # Per camera: snapshots that reused its previous image (nothing new had arrived
+        # since the last snapshot): a camera slower than --fps, or frames lost on the way.
+        self.repeats: dict[str, int] = {}
+        self._received: dict[str, int] = {}  # per camera, images captured since start
+        self._used: dict[str, int] = {}  # ... and that count at its last snapshot
         self._latest: Observation | None = None
         self._running = threading.Event()
         self._thread: threading.Thread | None = None
@@ -112,6 +117,10 @@ class CameraRig:
                 images[camera] = np.zeros((h, w, 3), np.uint8)
             else:
                 images[camera] = image.rgb
+                count = self._received.get(camera, 0)
+                if self._used.get(camera) == count:
+                    self.repeats[camera] = self.repeats.get(camera, 0) + 1
+                self._used[camera] = count
             known = image.extrinsics if image is not None else None
             poses[camera] = known if known is not None else extrinsics.get(camera, np.eye(4))
         return images, poses
@@ -141,6 +150,7 @@ class CameraRig:
             t0 = time.monotonic()
             for image in self.source.capture():
                 self._newest[image.camera] = image
+                self._received[image.camera] = self._received.get(image.camera, 0) + 1
             self.capture_ms = (time.monotonic() - t0) * 1000.0
             state = observe(view, render=False)
             images, extrinsics = self._images(state.extrinsics)
