@@ -28,6 +28,7 @@ from robograsp.sim.twin import Twin
 from teleop_app.timing import FixedRate
 
 SnapshotListener = Callable[[Observation], None]
+SYNC_WAIT = 0.5  # [periods] a snapshot waits at most this long for a camera's new frame
 
 
 class CameraRig:
@@ -133,24 +134,49 @@ class CameraRig:
         finally:
             self.source.stop()
 
+    def _copy_scene(self, view: Twin | None, scene: Twin | None) -> tuple[Twin, Twin]:
+        with self.robot.lock:  # held only to copy the state
+            if view is None or scene is not self.robot.twin:
+                if view is not None:
+                    view.close()
+                scene = self.robot.twin  # a new task's model: a view of it
+                view = scene.view()
+            else:
+                view.copy_state_from(scene)
+        return view, scene
+
+    def _capture(self) -> None:
+        for image in self.source.capture():
+            self._newest[image.camera] = image
+            self._received[image.camera] = self._received.get(image.camera, 0) + 1
+
+    def _stragglers(self) -> bool:
+        """Whether a camera that has delivered before has nothing new since its last
+        snapshot (remote cameras arrive one after another within a frame period)."""
+        return any(self._received.get(c, 0) == self._used.get(c, -1)
+                   for c in self.camera_names if c in self._received)
+
     def _loop(self) -> None:
         rate = FixedRate(self.fps)
         view: Twin | None = None
         scene: Twin | None = None
         while self._running.is_set():
-            with self.robot.lock:  # held only to copy the state
-                if view is None or scene is not self.robot.twin:
-                    if view is not None:
-                        view.close()
-                    scene = self.robot.twin  # a new task's model: a view of it
-                    view = scene.view()
-                else:
-                    view.copy_state_from(scene)
-            stamp = time.monotonic()
-            t0 = time.monotonic()
-            for image in self.source.capture():
-                self._newest[image.camera] = image
-                self._received[image.camera] = self._received.get(image.camera, 0) + 1
+            view, scene = self._copy_scene(view, scene)
+            stamp = t0 = time.monotonic()
+            self._capture()
+            # Cameras not yet in: wait for them, up to half a period, so that a snapshot
+            # holds each camera's new frame instead of repeating its last one (a camera
+            # node publishes its cameras in turn, and its clock is not the rig's). The
+            # arm's state is then read again, at the frames' time.
+            deadline = t0 + SYNC_WAIT * rate.period
+            waited = False
+            while self._stragglers() and time.monotonic() < deadline:
+                time.sleep(0.001)
+                self._capture()
+                waited = True
+            if waited:
+                view, scene = self._copy_scene(view, scene)
+                stamp = time.monotonic()
             self.capture_ms = (time.monotonic() - t0) * 1000.0
             state = observe(view, render=False)
             images, extrinsics = self._images(state.extrinsics)

@@ -155,13 +155,19 @@ class Robot:
 
     @requires_connection
     def read_state(self) -> RobotState:
-        """The newest state; never blocks on the arm. The tool pose is the scene's, read
-        under the same lock hold as the joints where the driver simulates them."""
-        with self.lock:
+        """The newest state; never blocks on the arm. The tool pose is the scene's: read
+        under the same lock hold as the joints where the driver keeps the scene (the twin:
+        both from one physics state), and from the mirror once the joints are set into it
+        otherwise (the driver's read, which may wait on a vendor SDK, holds no lock)."""
+        if self._mirror is None:
+            with self.lock:
+                reading = self.driver.read()
+                ee = self.twin.ee_pose()
+        else:
             reading = self.driver.read()
-            if self._mirror is not None:
+            with self.lock:
                 self._mirror.follow(reading.q, reading.gripper)
-            ee = self.twin.ee_pose()
+                ee = self.twin.ee_pose()
         stamp = reading.stamp if reading.stamp is not None else time.monotonic()
         return RobotState(q=np.asarray(reading.q, np.float64), gripper=float(reading.gripper),
                           ee_pose=ee, stamp=stamp, faults=reading.faults)

@@ -170,3 +170,61 @@ def test_a_driver_that_does_not_fit_the_spec_is_refused_by_name(tmp_path: Path) 
         build_robot("nope", ctx)
     with pytest.raises(ConfigError, match="--robot: .*'nope'"):
         start_app(tmp_path, robot_kind="nope")
+
+
+class JitteryCameras(CameraSource):
+    """Two 30 fps cameras: `front` a few ms ahead of the rig's slots, `top` landing right
+    on them, a few ms early or late at random (as a camera node's frames arrive)."""
+
+    camera_names = ("front", "top")
+
+    def __init__(self) -> None:
+        self.t0 = 0.0
+        self.sent = {"front": -1, "top": -1}
+        rng = np.random.default_rng(0)
+        self.jitter = rng.uniform(-0.003, 0.003, 10_000)
+
+    def start(self) -> None:
+        self.t0 = time.monotonic()
+
+    def stop(self) -> None:
+        pass
+
+    def capture(self) -> list[CameraImage]:
+        now = time.monotonic() - self.t0
+        out = []
+        for camera, offset in (("front", -0.008), ("top", 0.0)):
+            k = int(now * 30.0 + 1e-9)  # the newest frame index that may have arrived
+            while k >= 0 and k / 30.0 + offset + (self.jitter[k] if camera == "top" else 0) > now:
+                k -= 1
+            if k > self.sent[camera]:
+                self.sent[camera] = k
+                rgb = np.full((48, 64, 3), k % 256, np.uint8)
+                out.append(CameraImage(camera, rgb, np.eye(3), time.time()))
+        return out
+
+
+def test_a_snapshot_waits_for_a_camera_that_is_a_moment_late() -> None:
+    """Frames that land a few ms after the rig's slot are recorded in that slot, not
+    repeated now and skipped next time: every frame of every camera is in one snapshot."""
+    from teleop_app.devices import sim_robot
+    from teleop_app.devices.rig import CameraRig
+
+    robot = sim_robot(load_robot_spec("rg6"), "pick_big")
+    source = JitteryCameras()
+    rig = CameraRig(source, robot, "jittery", fps=30.0)
+    seen: dict[str, list[int]] = {"front": [], "top": []}
+    rig.add_listener(lambda snap: [seen[c].append(int(snap.images[c][0, 0, 0]))
+                                   for c in seen])
+    robot.connect()
+    rig.start()
+    try:
+        time.sleep(3.0)
+    finally:
+        rig.stop()
+        robot.disconnect()
+    n = len(seen["top"])
+    assert n >= 70
+    repeats = {c: sum(1 for a, b in zip(v[1:], v[2:]) if a == b) for c, v in seen.items()}
+    assert repeats["top"] <= 0.05 * n, (repeats, seen["top"][:40])
+    assert rig.repeats.get("top", 0) <= 0.05 * n + 2
