@@ -110,7 +110,8 @@ def test_a_driver_from_an_installed_package_runs_as_an_arm_node(tmp_path: Path) 
 
 
 def test_unknown_broken_and_misconfigured_drivers_are_refused_by_name(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
     from robograsp.sim.robot_spec import load_robot_spec
 
     _install_plugin(tmp_path, "broken_arm_plugin", "broken",
@@ -133,3 +134,10 @@ def test_unknown_broken_and_misconfigured_drivers_are_refused_by_name(
         parse_options(["address"])
     assert parse_options(["ip-address=10.0.0.2", "x=a=b"]) == {"ip_address": "10.0.0.2",
                                                               "x": "a=b"}
+    # The app's end of the bus is a driver for the app, never a node of its own.
+    assert "zenoh" in arm_driver_names() and "zenoh" not in arm_driver_names(node=True)
+    with pytest.raises(ConfigError, match="needs the zenoh bus"):
+        build_arm_driver("zenoh", ctx)
+    from robograsp.cli import main
+    assert main(["arm-node", "--driver", "zenoh"]) == 2
+    assert "'zenoh' is not one" in capsys.readouterr().err
