@@ -46,6 +46,9 @@ bench: install
 	$(PY) -m benchmarks.dashboard_clients
 	$(PY) -m benchmarks.xr_video
 	$(PY) -m benchmarks.four_cameras --out benchmarks/results_four_cameras.json
+	# Side by side with real-stanford/diffusion_policy: set DP_REFERENCE_DIR to a checkout
+	# (skipped without one).
+	$(PY) -m benchmarks.reference_dp --out benchmarks/results_reference_dp.json
 
 # 30 minutes of a lab session's load on the twin (tests/reliability/soak.py; not in CI).
 soak: install
