@@ -25,6 +25,7 @@ from robograsp.hardware.arm import TwinHolder
 from robograsp.hardware.camera import CameraImage, CameraSource
 from robograsp.sim.observe import Observation, observe
 from robograsp.sim.twin import Twin
+from teleop_app.devices.robot import DeviceNotConnectedError
 from teleop_app.timing import FixedRate
 
 SnapshotListener = Callable[[Observation], None]
@@ -60,8 +61,15 @@ class CameraRig:
         return self.source.camera_names
 
     def intrinsics(self, camera: str) -> FloatArray:
+        """(3, 3) [px]: the camera's own, from its newest image; before its first image the
+        scene's camera of that name, if the scene has one."""
         image = self._newest.get(camera)
-        return image.intrinsics if image is not None else self.robot.twin.intrinsics(camera)
+        if image is not None:
+            return image.intrinsics
+        if camera in self.robot.twin.cameras:
+            return self.robot.twin.intrinsics(camera)
+        raise DeviceNotConnectedError(f"camera {camera!r} has sent no image yet, so its "
+                                      "intrinsics are unknown: check its node or cable")
 
     def image_size(self, camera: str) -> tuple[int, int]:
         """(width, height) [px] of `camera`'s images (before its first: the scene's)."""

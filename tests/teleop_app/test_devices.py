@@ -228,3 +228,17 @@ def test_a_snapshot_waits_for_a_camera_that_is_a_moment_late() -> None:
     repeats = {c: sum(1 for a, b in zip(v[1:], v[2:]) if a == b) for c, v in seen.items()}
     assert repeats["top"] <= 0.05 * n, (repeats, seen["top"][:40])
     assert rig.repeats.get("top", 0) <= 0.05 * n + 2
+
+
+def test_a_camera_the_scene_does_not_know_has_no_intrinsics_before_its_first_image() -> None:
+    """Recording opens each camera's metadata from its intrinsics; a camera that has sent
+    nothing yet and that the scene does not name is refused with its name, not guessed."""
+    from teleop_app.devices import sim_robot
+    from teleop_app.devices.rig import CameraRig
+    from teleop_app.devices.robot import DeviceNotConnectedError
+
+    robot = sim_robot(load_robot_spec("rg6"), "pick_big")
+    rig = CameraRig(JitteryCameras(), robot, "jittery", fps=30.0)
+    np.testing.assert_allclose(rig.intrinsics("front"), robot.twin.intrinsics("front"))
+    with pytest.raises(DeviceNotConnectedError, match="camera 'top' has sent no image yet"):
+        rig.intrinsics("top")
