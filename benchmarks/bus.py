@@ -45,12 +45,12 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-class _SyntheticCameras(CameraSource):
-    """Two cameras of smooth gradients plus sensor-like noise (JPEG size like a render)."""
+class SyntheticCameras(CameraSource):
+    """Cameras of smooth gradients plus sensor-like noise (JPEG size like a render), a
+    different frame per camera and capture; two by default."""
 
-    camera_names = ("front", "wrist")
-
-    def __init__(self) -> None:
+    def __init__(self, names: tuple[str, ...] = ("front", "wrist")) -> None:
+        self.camera_names = names
         rng = np.random.default_rng(0)
         yy, xx = np.mgrid[0:H, 0:W]
         base = np.stack([xx * 255 // W, yy * 255 // H, (xx + yy) * 127 // (W + H)], -1)
@@ -87,7 +87,7 @@ def _worker(kind: str, endpoint: str, prefix: str) -> None:
         token.undeclare()
         inbox.close()
     else:
-        node = CameraNode(session, keys, _SyntheticCameras(), CameraNodeConfig(30.0, 90))
+        node = CameraNode(session, keys, SyntheticCameras(), CameraNodeConfig(30.0, 90))
         node.start()
         sys.stdin.read()  # until the parent closes our stdin
         node.stop()

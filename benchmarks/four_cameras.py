@@ -30,39 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.bus import H, W, SyntheticCameras
 from benchmarks.common import machine_info
 from robograsp.bus.protocol import Keys
 from robograsp.bus.session import BusConfig, open_session
-from robograsp.hardware.camera import CameraImage, CameraSource
 
 CAMERAS = ("front", "wrist", "left", "top")
-W, H, FPS = 640, 480, 30.0
-
-
-class SyntheticCameras(CameraSource):
-    """Smooth gradients with sensor-like noise (about the JPEG size of a render), a
-    different frame per camera and capture."""
-
-    def __init__(self, names: tuple[str, ...]) -> None:
-        self.camera_names = names
-        rng = np.random.default_rng(0)
-        yy, xx = np.mgrid[0:H, 0:W]
-        base = np.stack([xx * 255 // W, yy * 255 // H, (xx + yy) * 127 // (W + H)], -1)
-        self._frames = [np.clip(base + rng.normal(0, 4, base.shape), 0, 255).astype(np.uint8)
-                        for _ in range(8)]
-        self._i = 0
-        self._k = np.array([[500.0, 0, W / 2], [0, 500.0, H / 2], [0, 0, 1]])
-
-    def start(self) -> None:
-        pass
-
-    def stop(self) -> None:
-        pass
-
-    def capture(self) -> list[CameraImage]:
-        self._i += 1
-        return [CameraImage(c, self._frames[(self._i + j) % 8], self._k, time.time())
-                for j, c in enumerate(self.camera_names)]
+FPS = 30.0
 
 
 def _node(endpoint: str, prefix: str) -> None:

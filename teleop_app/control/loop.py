@@ -232,6 +232,8 @@ class ControlLoop:
 
     def stop(self) -> None:
         self._running.clear()
+        if self.config.pose_ticks:
+            self.xr.on_frame = None  # start() handed it our wake-up
         self._pose.set()  # end a wait for a pose at once
         if self._thread is not None:
             self._thread.join(timeout=2.0)

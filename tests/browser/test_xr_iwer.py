@@ -314,22 +314,10 @@ def test_the_status_board_follows_the_app(teleop_app: Any, headset_video: Any) -
 
 @pytest.fixture(scope="module")
 def quick_policy(tmp_path_factory: pytest.TempPathFactory) -> Any:
-    """A RoboGrasp policy trained for a few steps on three PickBig demos (it need not be
-    good: the test is about what the headset shows while a policy drives)."""
-    from dataclasses import replace
+    """A quick RoboGrasp policy (tests/teleop_app/conftest.py)."""
+    from tests.teleop_app.conftest import train_quick_policy
 
-    from robograsp.collect import CollectConfig, collect
-    from robograsp.policies.config import preset
-    from robograsp.policies.train import train_policy
-
-    root = tmp_path_factory.mktemp("headset_policy")
-    collect(CollectConfig(task="pick_big", episodes=3, out=root / "episodes", seed=3),
-            progress=False)
-    p = preset("quick", "robograsp")
-    train_policy([root / "episodes"], p.policy,
-                 replace(p.train, steps=12, checkpoint_every=12, num_threads=1),
-                 root / "run", progress=False)
-    return root / "run"
+    return train_quick_policy(tmp_path_factory.mktemp("headset_policy"))
 
 
 def test_the_board_shows_the_policys_plan_and_the_take_over(

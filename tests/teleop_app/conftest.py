@@ -37,6 +37,24 @@ def start_app(tmp_path: Path, dashboard: bool = False, **overrides: object) -> T
     return app
 
 
+def train_quick_policy(root: Path) -> Path:
+    """A RoboGrasp policy trained for a few steps on three PickBig expert demos, in `root`
+    (it need not be good: the tests using it are about what a policy run looks like)."""
+    from dataclasses import replace
+
+    from robograsp.collect import CollectConfig, collect
+    from robograsp.policies.config import preset
+    from robograsp.policies.train import train_policy
+
+    collect(CollectConfig(task="pick_big", episodes=3, out=root / "episodes", seed=3),
+            progress=False)
+    p = preset("quick", "robograsp")
+    train_policy([root / "episodes"], p.policy,
+                 replace(p.train, steps=12, checkpoint_every=12, num_threads=1),
+                 root / "run", progress=False)
+    return root / "run"
+
+
 @pytest.fixture
 def app(tmp_path: Path) -> Iterator[TeleopApp]:
     running = start_app(tmp_path)

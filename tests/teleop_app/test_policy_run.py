@@ -8,35 +8,24 @@ import json
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from robograsp.collect import CollectConfig, collect
 from robograsp.data import schema
 from robograsp.data.check import check_episode
 from robograsp.data.reader import open_episode
-from robograsp.policies.config import preset
-from robograsp.policies.train import train_policy
 from teleop_app.app import TeleopApp
 from teleop_app.policy_run.runner import PolicyRunError, RunConfig
 from teleop_app.teleop.xr_messages import parse_xr_frame
-from tests.teleop_app.conftest import start_app
+from tests.teleop_app.conftest import start_app, train_quick_policy
 
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A quick RoboGrasp policy trained for a few steps on three expert episodes."""
-    root = tmp_path_factory.mktemp("policy_run")
-    collect(CollectConfig(task="pick_big", episodes=3, out=root / "episodes", seed=3),
-            progress=False)
-    p = preset("quick", "robograsp")
-    train_policy([root / "episodes"], p.policy,
-                 replace(p.train, steps=12, checkpoint_every=12, num_threads=1),
-                 root / "run", progress=False)
-    return root / "run"
+    return train_quick_policy(tmp_path_factory.mktemp("policy_run"))
 
 
 @pytest.fixture
