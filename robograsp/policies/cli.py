@@ -9,6 +9,7 @@ from datetime import datetime
 from pathlib import Path
 
 from robograsp.policies.config import (
+    BOX_CONDITIONING,
     BOX_SOURCES,
     PRECISIONS,
     PRESETS,
@@ -25,6 +26,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     chosen = preset(args.preset, args.policy)
     policy_cfg = with_overrides(chosen.policy, box_source=args.box_source,
+                                box_conditioning=args.box_conditioning,
                                 num_inference_steps=args.inference_steps)
     train_cfg = with_overrides(chosen.train, steps=args.steps, batch_size=args.batch_size,
                                lr=args.lr, seed=args.seed, num_threads=args.threads,
@@ -67,6 +69,9 @@ def add_policy_commands(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--checkpoint-every", type=int, default=None)
     t.add_argument("--box-source", choices=BOX_SOURCES, default=None,
                    help="grasp boxes to train on: pred (detector labels), gt, auto (default)")
+    t.add_argument("--box-conditioning", choices=BOX_CONDITIONING, default=None,
+                   help="how RoboGrasp reads the box: sum (the paper's, added to the "
+                   "observation token; default) or token (its own token per step)")
     t.add_argument("--inference-steps", type=int, default=None, help="DDIM steps at act()")
     t.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: cuda if any)")
     t.add_argument("--threads", type=int, default=None,
@@ -75,7 +80,8 @@ def add_policy_commands(sub: argparse._SubParsersAction) -> None:
                    help="local torchvision ResNet weights (nothing is downloaded)")
     t.add_argument("--precision", choices=PRECISIONS, default=None,
                    help="bf16: autocast convolutions and matmuls to bfloat16 (about 1.6x "
-                   "faster on CPUs with AMX/AVX512-BF16; default: the preset's, fp32)")
+                   "faster on CPUs with AMX/AVX512-BF16, about 10x slower without); auto: bf16 "
+                   "where the device has it natively, else fp32 (default: the preset's, fp32)")
     t.add_argument("--channels-last", action="store_true",
                    help="NHWC convolutions (faster with oneDNN on CPU)")
     t.add_argument("--include-failures", action="store_true",

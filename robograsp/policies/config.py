@@ -16,8 +16,9 @@ from robograsp.policies.registry import get_policy
 
 BACKBONES = ("small", "resnet18", "resnet34")
 BOX_SOURCES = TRAINING  # robograsp/box_sources.py
+BOX_CONDITIONING = ("sum", "token")
 PRESETS = ("quick", "cpu", "paper")
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16", "auto")
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,9 @@ class PolicyConfig:
         Prompted tasks always use the episode's prompt box.
     box_dropout: probability of training a sample with "no box" (confidence 0), so the
         policy degrades gracefully when the detector misses.
+    box_conditioning: how the box enters the model: `sum` (the paper's: projected and added
+        to the step's observation token) or `token` (its own token per step beside the
+        observation token; robograsp/policies/encoders.py). DP ignores it.
     """
 
     policy: str = "robograsp"
@@ -59,6 +63,7 @@ class PolicyConfig:
     box_emb: int = 32
     box_source: str = "auto"
     box_dropout: float = 0.1
+    box_conditioning: str = "sum"
     num_train_timesteps: int = 100
     num_inference_steps: int = 10
 
@@ -72,6 +77,9 @@ class PolicyConfig:
             raise ConfigError(unknown_choice("backbone", self.backbone, BACKBONES))
         if self.box_source not in BOX_SOURCES:
             raise ConfigError(unknown_choice("box_source", self.box_source, BOX_SOURCES))
+        if self.box_conditioning not in BOX_CONDITIONING:
+            raise ConfigError(unknown_choice("box_conditioning", self.box_conditioning,
+                                             BOX_CONDITIONING))
         if not self.cameras:
             raise ConfigError("cameras: at least one camera is needed")
         for name, (h, w) in (("image_size", self.image_size), ("crop_size", self.crop_size)):
@@ -102,9 +110,12 @@ class TrainConfig:
 
     precision: "fp32", or "bf16" for autocast of convolutions and matmuls to bfloat16
     (weights, optimiser state, the loss and normalisation stay float32; checkpoints are
-    float32 either way). channels_last: NHWC convolutions, faster on CPUs with oneDNN.
+    float32 either way), or "auto": bf16 where the device computes it natively (a CUDA card
+    with bf16, a CPU with AMX or AVX512-BF16), else fp32; a run records what it resolved to.
+    channels_last: NHWC convolutions, faster on CPUs with oneDNN.
     Measured on the 2-core dev machine (AMX, one thread, cpu preset, batch 64): 0.84 s a
-    step in fp32, 0.43 s with both (docs/benchmarks.md)."""
+    step in fp32, 0.43 s with both; on an AVX2-only AMD EPYC, bf16 is emulated and about
+    10x slower than fp32 (docs/benchmarks.md)."""
 
     steps: int = 1000
     batch_size: int = 64

@@ -143,12 +143,30 @@ class FeaturePyramidEncoder(nn.Module):
                           zip(self.pool, self.smooth, laterals)], dim=-1)
 
 
-class ObservationEncoder(nn.Module):
-    """Images of every camera + low-dim state (+ grasp box for RoboGrasp) -> (B, To, n_emb).
+class BoxTokenEncoder(nn.Module):
+    """The grasp box as its own conditioning token: an MLP of the box features plus a learnt
+    embedding that marks the token as a box (the transformer gives it its step's position)."""
 
-    The grasp box has its own projection whose output is added to the token: the same as
-    concatenating it to the other features before one linear layer, but it keeps every
-    other parameter of RoboGrasp identical in name and shape to DP's.
+    def __init__(self, box_dim: int, box_emb: int, n_emb: int) -> None:
+        super().__init__()
+        self.mlp = nn.Sequential(nn.Linear(box_dim, box_emb), nn.GELU(),
+                                 nn.Linear(box_emb, n_emb))
+        self.kind = nn.Parameter(torch.randn(1, 1, n_emb) * 0.02)
+
+    def forward(self, box: torch.Tensor) -> torch.Tensor:
+        return self.mlp(box) + self.kind
+
+
+class ObservationEncoder(nn.Module):
+    """Images of every camera + low-dim state (+ grasp box for RoboGrasp) -> (B, To, n_emb),
+    or (B, 2 To, n_emb) with `box_conditioning="token"`.
+
+    `sum` (the paper's design): the grasp box has its own projection whose output is added to
+    the step's token: the same as concatenating it to the other features before one linear
+    layer, but it keeps every other parameter of RoboGrasp identical in name and shape to
+    DP's. `token`: the box becomes a second token per step ([obs_1..obs_To, box_1..box_To]),
+    so attention can weigh it apart from the image features instead of reading it out of a
+    sum dominated by them.
     """
 
     def __init__(self, cfg: PolicyConfig, box_dim: int,
@@ -161,13 +179,19 @@ class ObservationEncoder(nn.Module):
         self.project = nn.Sequential(nn.Linear(feat_dim, cfg.n_emb), nn.GELU(),
                                      nn.Linear(cfg.n_emb, cfg.n_emb))
         self.box_encoder: nn.Module | None = None
+        self.tokens_per_step = 1
         if cfg.use_grasp_box:
             # Drawn from a fork of the RNG, so every module built after this one starts
             # from the same weights as DP's under the same seed: the ablation then differs
             # by the box alone, not by where the random stream happened to be.
             with torch.random.fork_rng(devices=[]):
-                self.box_encoder = nn.Sequential(nn.Linear(box_dim, cfg.box_emb), nn.GELU(),
-                                                 nn.Linear(cfg.box_emb, cfg.n_emb))
+                if cfg.box_conditioning == "token":
+                    self.box_encoder = BoxTokenEncoder(box_dim, cfg.box_emb, cfg.n_emb)
+                    self.tokens_per_step = 2
+                else:
+                    self.box_encoder = nn.Sequential(nn.Linear(box_dim, cfg.box_emb),
+                                                     nn.GELU(),
+                                                     nn.Linear(cfg.box_emb, cfg.n_emb))
 
     def forward(self, images: dict[str, torch.Tensor], low_dim: torch.Tensor,
                 box: torch.Tensor | None) -> torch.Tensor:
@@ -179,5 +203,7 @@ class ObservationEncoder(nn.Module):
             if box is None:
                 raise ConfigError("a RoboGrasp policy needs a grasp box input (use a "
                                   "confidence-0 box for 'no box')")
+            if self.tokens_per_step == 2:
+                return torch.cat([token, self.box_encoder(box)], dim=1)
             token = token + self.box_encoder(box)
         return token

@@ -1,7 +1,7 @@
 """The diffusion policy network: observation encoder + diffusion transformer + DDIM.
 
-DP and RoboGrasp are this one class; `cfg.use_grasp_box` adds the box projection and
-nothing else (tests/policies checks the two parameter sets).
+DP and RoboGrasp are this one class; `cfg.use_grasp_box` adds the box projection (or the box
+token encoder) and nothing else (tests/policies checks the two parameter sets).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ class DiffusionPolicyModel(nn.Module):
             action_dim=action_dim, horizon=cfg.horizon, n_obs_steps=cfg.n_obs_steps,
             n_emb=cfg.n_emb, n_head=cfg.n_head, n_layer=cfg.n_layer,
             n_cond_layers=cfg.n_cond_layers, p_drop_emb=cfg.p_drop_emb,
-            p_drop_attn=cfg.p_drop_attn)
+            p_drop_attn=cfg.p_drop_attn, tokens_per_step=self.obs_encoder.tokens_per_step)
         self.scheduler = make_scheduler(cfg)
 
     def encode(self, batch: dict) -> torch.Tensor:
@@ -58,7 +58,27 @@ class DiffusionPolicyModel(nn.Module):
     @torch.no_grad()
     def sample(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
         """DDIM-sample (B, H, A) normalised actions conditioned on the observations."""
-        tokens = self.encode(batch)
+        return self.sample_tokens(self.encode(batch), generator)
+
+    def encode_step(self, images: dict[str, torch.Tensor], low_dim: torch.Tensor,
+                    box: torch.Tensor) -> torch.Tensor:
+        """One observation step, (B, ...) without the time axis -> its tokens (B,
+        tokens_per_step, n_emb). A step's tokens depend on that step alone (each camera frame
+        is encoded by itself, the projection is per step), so a running policy encodes each
+        frame once as it arrives and `join_steps` reassembles the history."""
+        return self.obs_encoder({c: v[:, None] for c, v in images.items()}, low_dim[:, None],
+                                box[:, None] if self.cfg.use_grasp_box else None)
+
+    @staticmethod
+    def join_steps(steps: list[torch.Tensor]) -> torch.Tensor:
+        """encode_step outputs, oldest first -> the (B, To * tokens_per_step, n_emb) tokens
+        `encode` gives for the same history ([obs_1..obs_To, box_1..box_To])."""
+        return torch.stack(steps, dim=2).flatten(1, 2)
+
+    @torch.no_grad()
+    def sample_tokens(self, tokens: torch.Tensor,
+                      generator: torch.Generator | None = None) -> torch.Tensor:
+        """DDIM-sample (B, H, A) normalised actions conditioned on encoded observations."""
         b = tokens.shape[0]
         x = torch.randn((b, self.cfg.horizon, self.action_dim), generator=generator,
                         device=tokens.device, dtype=tokens.dtype)

@@ -1,10 +1,11 @@
 """The diffusion action head: Diffusion Policy's `TransformerForDiffusion`, time and
 observations as conditioning.
 
-Conditioning tokens are [diffusion timestep, obs_1 .. obs_To]; a small transformer encoder
-applies causal self-attention across them (the obs-history attention). Action tokens attend to
-each other causally and to the conditioning through cross-attention; action i may only see
-observation tokens up to its own time, as in the reference implementation.
+Conditioning tokens are [diffusion timestep, obs_1 .. obs_To] (and, with the grasp box as
+its own token, box_1 .. box_To after them, each at its step's time); a small transformer
+encoder applies causal self-attention across them (the obs-history attention). Action tokens
+attend to each other causally and to the conditioning through cross-attention; action i may
+only see conditioning tokens up to its own time, as in the reference implementation.
 """
 
 from __future__ import annotations
@@ -30,10 +31,15 @@ class SinusoidalEmbedding(nn.Module):
 class TransformerForDiffusion(nn.Module):
     def __init__(self, action_dim: int, horizon: int, n_obs_steps: int, n_emb: int,
                  n_head: int, n_layer: int, n_cond_layers: int, p_drop_emb: float,
-                 p_drop_attn: float) -> None:
+                 p_drop_attn: float, tokens_per_step: int = 1) -> None:
+        """tokens_per_step: conditioning tokens per observation step (1: one token; 2: the
+        observation token and the grasp-box token). The extra tokens share their step's
+        positional embedding, so this adds no parameter: what tells a box token from an
+        observation token is learnt where the box is encoded."""
         super().__init__()
         self.horizon = horizon
         self.n_obs_steps = n_obs_steps
+        self.tokens_per_step = tokens_per_step
         self.input_emb = nn.Linear(action_dim, n_emb)
         self.pos_emb = nn.Parameter(torch.zeros(1, horizon, n_emb))
         self.time_emb = SinusoidalEmbedding(n_emb)
@@ -57,18 +63,23 @@ class TransformerForDiffusion(nn.Module):
 
         causal = torch.triu(torch.full((horizon, horizon), float("-inf")), diagonal=1)
         self.register_buffer("causal_mask", causal, persistent=False)
+        # The time of each conditioning token: 0 for the timestep token (seen by all), k for
+        # every token of observation step k (1..To).
+        steps = torch.arange(1, n_obs_steps + 1)
+        cond_time = torch.cat([torch.zeros(1, dtype=torch.long), steps.repeat(tokens_per_step)])
+        self.register_buffer("cond_time", cond_time, persistent=False)
         # Action step i sits at time i - (To - 1); it may see the timestep token and every
-        # observation at or before its own time.
+        # conditioning token at or before its own time.
         t_action = torch.arange(horizon)[:, None]
-        t_cond = torch.arange(1 + n_obs_steps)[None, :]  # 0 = timestep token
-        visible = (t_cond == 0) | (t_cond - 1 <= t_action)
-        memory = torch.zeros(horizon, 1 + n_obs_steps).masked_fill(~visible, float("-inf"))
+        visible = (cond_time[None, :] == 0) | (cond_time[None, :] - 1 <= t_action)
+        memory = torch.zeros(horizon, len(cond_time)).masked_fill(~visible, float("-inf"))
         self.register_buffer("memory_mask", memory, persistent=False)
-        # Observation tokens attend to the timestep token and to earlier observations only,
-        # so the memory mask above really hides the future from each action.
-        cond_causal = torch.triu(torch.full((1 + n_obs_steps, 1 + n_obs_steps),
-                                            float("-inf")), diagonal=1)
-        self.register_buffer("cond_mask", cond_causal, persistent=False)
+        # Conditioning tokens attend to the timestep token and to tokens of their own or
+        # earlier steps only, so the memory mask above really hides the future from each
+        # action (with one token per step this is the plain causal mask).
+        sees = cond_time[None, :] <= cond_time[:, None]
+        cond_mask = torch.zeros(len(cond_time), len(cond_time)).masked_fill(~sees, float("-inf"))
+        self.register_buffer("cond_mask", cond_mask, persistent=False)
         self.apply(self._init_weights)
         nn.init.normal_(self.pos_emb, std=0.02)
         nn.init.normal_(self.cond_pos_emb, std=0.02)
@@ -85,13 +96,14 @@ class TransformerForDiffusion(nn.Module):
 
     def forward(self, sample: torch.Tensor, timestep: torch.Tensor,
                 obs_tokens: torch.Tensor) -> torch.Tensor:
-        """sample (B, H, A) noisy actions, timestep (B,), obs_tokens (B, To, n_emb) ->
-        predicted noise (B, H, A)."""
+        """sample (B, H, A) noisy actions, timestep (B,), obs_tokens (B, To * tokens_per_step,
+        n_emb), step-major by kind ([obs_1..obs_To, box_1..box_To]) -> predicted noise
+        (B, H, A)."""
         b = sample.shape[0]
         if timestep.ndim == 0:
             timestep = timestep.expand(b)
         cond = torch.cat([self.time_emb(timestep)[:, None], obs_tokens], dim=1)
-        cond = self.drop(cond + self.cond_pos_emb)
+        cond = self.drop(cond + self.cond_pos_emb[:, self.cond_time])
         cond = self.cond_encoder(cond, mask=self.cond_mask) if self.cond_is_transformer \
             else self.cond_encoder(cond)
         x = self.drop(self.input_emb(sample) + self.pos_emb)

@@ -33,18 +33,23 @@ def _batch(cfg: PolicyConfig, b: int = 3, seed: int = 0) -> dict:
             "action": torch.rand(b, cfg.horizon, 4, generator=g) * 2 - 1}
 
 
-def test_dp_and_robograsp_differ_only_by_the_grasp_box_projection() -> None:
+CONDITIONING = ("sum", "token")
+
+
+@pytest.mark.parametrize("conditioning", CONDITIONING)
+def test_dp_and_robograsp_differ_only_by_the_grasp_box_projection(conditioning: str) -> None:
     dp = dict(_model("dp").named_parameters())
-    rg = dict(_model("robograsp").named_parameters())
+    rg = dict(_model("robograsp", box_conditioning=conditioning).named_parameters())
     assert set(dp) < set(rg)
     extra = set(rg) - set(dp)
     assert extra and all(name.startswith("obs_encoder.box_encoder.") for name in extra)
     assert all(dp[name].shape == rg[name].shape for name in dp)
 
 
-def test_only_robograsp_reads_the_box() -> None:
+@pytest.mark.parametrize("conditioning", CONDITIONING)
+def test_only_robograsp_reads_the_box(conditioning: str) -> None:
     for policy, reads in (("dp", False), ("robograsp", True)):
-        model = _model(policy)
+        model = _model(policy, box_conditioning=conditioning)
         batch = _batch(model.cfg)
         other = {**batch, "box": torch.zeros_like(batch["box"])}
         a = model.sample(batch, torch.Generator().manual_seed(1))
@@ -73,6 +78,27 @@ def test_actions_never_see_the_future() -> None:
     seen = net(x, t, tokens2)
     assert torch.allclose(base[:, :1], seen[:, :1], atol=1e-6)
     assert not torch.allclose(base[:, 1:], seen[:, 1:])
+
+
+def test_a_box_token_is_seen_from_its_own_step_on() -> None:
+    """With the box as its own token, the newest step's box changes the actions from that
+    step on and none before it; an older box reaches every action."""
+    model = _model("robograsp", box_conditioning="token")
+    net, cfg = model.noise_net, model.cfg
+    batch = _batch(cfg)
+    tokens = model.encode(batch)
+    assert tokens.shape[1] == 2 * cfg.n_obs_steps
+    x, t = torch.randn(3, cfg.horizon, 4), torch.full((3,), 10)
+    base = net(x, t, tokens)
+    newest = batch["box"].clone()
+    newest[:, -1] = torch.rand_like(newest[:, -1]) + 1.0
+    seen = net(x, t, model.encode({**batch, "box": newest}))
+    assert torch.allclose(base[:, :1], seen[:, :1], atol=1e-6)
+    assert not torch.allclose(base[:, 1:], seen[:, 1:])
+    oldest = batch["box"].clone()
+    oldest[:, 0] = torch.rand_like(oldest[:, 0]) + 1.0
+    moved = net(x, t, model.encode({**batch, "box": oldest}))
+    assert (moved - base).abs().amax(dim=(0, 2)).min() > 1e-6
 
 
 def test_training_loss_is_a_finite_scalar_with_gradients() -> None:
@@ -117,12 +143,46 @@ def test_config_rejects_bad_values_by_name() -> None:
         PolicyConfig(horizon=8, n_action_steps=9)
     with pytest.raises(ConfigError, match="preset"):
         preset("huge", "dp")
+    with pytest.raises(ConfigError, match="box_conditioning"):
+        PolicyConfig(box_conditioning="concat")
 
 
-def test_dp_and_robograsp_start_from_the_same_weights_but_the_box_projection() -> None:
+@pytest.mark.parametrize("conditioning", CONDITIONING)
+def test_dp_and_robograsp_start_from_the_same_weights_but_the_box_projection(
+        conditioning: str) -> None:
     """Under one seed every shared parameter is equal at initialisation, so the ablation
     differs by the box alone (the box projection draws from a fork of the RNG)."""
     dp = dict(_model("dp").named_parameters())
-    rg = dict(_model("robograsp").named_parameters())
+    rg = dict(_model("robograsp", box_conditioning=conditioning).named_parameters())
     for name, value in dp.items():
         assert torch.equal(value, rg[name]), f"{name} differs at initialisation"
+
+
+@pytest.mark.parametrize("conditioning", CONDITIONING)
+def test_the_box_alone_can_choose_the_action(conditioning: str) -> None:
+    """Two targets in one scene: the same images and state, a different box, opposite
+    actions (PickGoods-shuffled in miniature). A diffusion policy that cannot tell the two
+    apart samples one of the two modes for both (seen: -0.62 and -0.63 with the boxes made
+    equal); one that reads its box puts each sample on its own side."""
+    torch.manual_seed(0)
+    model = _model("robograsp", box_conditioning=conditioning).train()
+    cfg = model.cfg
+    batch = _batch(cfg, b=2)
+    batch["images"] = {c: v[:1].expand_as(v).clone() for c, v in batch["images"].items()}
+    batch["low_dim"] = batch["low_dim"][:1].expand_as(batch["low_dim"]).clone()
+    boxes = torch.zeros_like(batch["box"])
+    boxes[0, :, 0], boxes[1, :, 1] = 1.0, 1.0  # class one-hot
+    boxes[0, :, 2:4], boxes[1, :, 2:4] = 0.25, 0.75  # where the box is
+    boxes[:, :, 4:6], boxes[:, :, 6] = 0.1, 1.0  # size, present
+    batch["box"] = boxes
+    batch["action"] = torch.tensor([0.6, -0.6])[:, None, None].expand(2, cfg.horizon, 4).clone()
+    big = {k: ({c: v.repeat(8, 1, 1, 1, 1) for c, v in val.items()} if k == "images"
+               else val.repeat(8, *[1] * (val.ndim - 1))) for k, val in batch.items()}
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(200):
+        opt.zero_grad()
+        model(big, g).backward()
+        opt.step()
+    out = model.eval().sample(batch, torch.Generator().manual_seed(1))
+    assert out[0].mean() > 0.3 and out[1].mean() < -0.3, out.mean(dim=(1, 2))
