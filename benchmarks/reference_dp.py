@@ -15,8 +15,12 @@ differ in the noise network: this project's transformer (robograsp/policies/tran
 against the reference's, both 8 layers x 256, 4 heads, horizon 10, 2 observation steps.
 Training: one AdamW step of forward + backward per batch of 64, on a fixed batch of
 realistic shapes, timed after a warm-up step, the models alternating. act(): one action
-chunk with 10 DDIM steps from a fresh 2-step history. A third row is this project's model
+chunk with 10 DDIM steps from a fresh 2-step history (both models encode both steps, as the
+reference's `predict_action` does at every call). A third row is this project's model
 as `robograsp train --precision bf16 --channels-last` runs it (the reference trains fp32).
+`act_streaming_ms`: the same chunk the way `Policy` plans on a running robot, the older
+step's tokens kept from when it arrived, so only the newest frame is encoded (the plan is the
+same: tests/policies/test_training.py).
 """
 
 from __future__ import annotations
@@ -28,7 +32,6 @@ import json
 import os
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -128,8 +131,13 @@ def run(reference: type, steps: int, acts: int) -> dict[str, object]:
         for name, m in models.items():
             times[name].append(_train_step(m, opts[name], batch, gen, bf16[name]))
     act_ms: dict[str, list[float]] = {k: [] for k in models}
+    stream_ms: list[float] = []
     one = {"images": {c: v[:1] for c, v in batch["images"].items()},
            "low_dim": batch["low_dim"][:1], "box": batch["box"][:1]}
+
+    def step(k: int) -> tuple:
+        return ({c: v[:, k] for c, v in one["images"].items()}, one["low_dim"][:, k],
+                one["box"][:, k])
     with torch.no_grad():
         for m in models.values():
             m.eval()
@@ -140,6 +148,10 @@ def run(reference: type, steps: int, acts: int) -> dict[str, object]:
                 with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16[name]):
                     m.sample(one, gen)
                 act_ms[name].append((time.perf_counter() - t0) * 1000.0)
+            older = ours.encode_step(*step(0))  # encoded when it arrived, a period ago
+            t0 = time.perf_counter()
+            ours.sample_tokens(ours.join_steps([older, ours.encode_step(*step(1))]), gen)
+            stream_ms.append((time.perf_counter() - t0) * 1000.0)
     out: dict[str, object] = {"size": {"backbone": cfg.backbone, "crop": list(cfg.crop_size),
                                        "cameras": list(cfg.cameras), "n_emb": cfg.n_emb,
                                        "n_layer": cfg.n_layer, "horizon": cfg.horizon,
@@ -157,10 +169,15 @@ def run(reference: type, steps: int, acts: int) -> dict[str, object]:
             "act_ms_p50": round(float(np.percentile(act_ms[name], 50)), 1),
             "act_ms_range": [round(min(act_ms[name]), 1), round(max(act_ms[name]), 1)],
         }
+    out["robograsp"]["act_streaming_ms_p50"] = round(float(np.percentile(stream_ms, 50)), 1)  # type: ignore[index]
+    out["robograsp"]["act_streaming_ms_range"] = [round(min(stream_ms), 1),  # type: ignore[index]
+                                                  round(max(stream_ms), 1)]
     r, ref = out["robograsp"], out["reference"]
     out["train_ratio"] = round(r["train_samples_per_s_median"]  # type: ignore[index]
                                / ref["train_samples_per_s_median"], 3)  # type: ignore[index]
     out["act_ratio"] = round(ref["act_ms_p50"] / r["act_ms_p50"], 3)  # type: ignore[index]
+    out["act_streaming_ratio"] = round(ref["act_ms_p50"]  # type: ignore[index]
+                                       / r["act_streaming_ms_p50"], 3)  # type: ignore[index]
     fast_r = out["robograsp_bf16"]
     out["train_ratio_bf16"] = round(fast_r["train_samples_per_s_median"]  # type: ignore[index]
                                     / ref["train_samples_per_s_median"], 3)  # type: ignore[index]
@@ -197,7 +214,9 @@ def main() -> int:
     print(f"training (batch {BATCH}): robograsp {r['train_samples_per_s_median']} samples/s, "
           f"reference {ref['train_samples_per_s_median']} (x{result['train_ratio']}); "
           f"act() 10 DDIM steps: robograsp {r['act_ms_p50']} ms, reference "
-          f"{ref['act_ms_p50']} ms (x{result['act_ratio']} faster); with bf16 + "
+          f"{ref['act_ms_p50']} ms (x{result['act_ratio']} faster), streaming (only the "
+          f"newest frame encoded) {r['act_streaming_ms_p50']} ms "
+          f"(x{result['act_streaming_ratio']}); with bf16 + "
           f"channels-last: {result['robograsp_bf16']['train_samples_per_s_median']} "  # type: ignore[index]
           f"samples/s (x{result['train_ratio_bf16']}), act() "
           f"{result['robograsp_bf16']['act_ms_p50']} ms (x{result['act_ratio_bf16']})")

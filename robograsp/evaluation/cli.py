@@ -34,10 +34,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from robograsp.evaluation.reproduce import Pipeline
     from robograsp.evaluation.reproduce_plan import get_preset
 
+    from dataclasses import replace
+
     preset = get_preset(args.preset)
     if args.parallel is not None:
-        from dataclasses import replace
         preset = replace(preset, parallel=args.parallel)
+    if args.box_conditioning is not None:
+        preset = replace(preset, box_conditioning=args.box_conditioning)
     report = Pipeline(args.out, preset, tuple(args.tasks)).run()
     print(report)
     return 0
@@ -83,4 +86,7 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     r.add_argument("--parallel", type=int, default=None,
                    help="train / eval subprocesses at once (default: the preset's)")
+    r.add_argument("--box-conditioning", choices=["sum", "token"], default=None,
+                   help="how RoboGrasp reads its box (train --box-conditioning; default: "
+                   "the preset's)")
     r.set_defaults(handler=_cmd_reproduce)

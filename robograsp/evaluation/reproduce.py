@@ -199,6 +199,8 @@ class Pipeline:
                         "--precision", self.preset.precision, "--json"]
                 if self.preset.channels_last:
                     args.append("--channels-last")
+                if model == "robograsp":
+                    args += ["--box-conditioning", self.preset.box_conditioning]
                 if self.preset.policy_steps is not None:
                     args += ["--steps", str(self.preset.policy_steps)]
                 if run.exists() and (run / "checkpoints" / "last.pt").exists():

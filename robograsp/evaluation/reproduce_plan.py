@@ -47,7 +47,7 @@ class ReproducePreset:
     eval_held_out: rollouts per target and training seed on each placement split (the
     runs of seed k meet the placements of evaluation seed 1000 + k, DP and RoboGrasp the
     same ones); parallel: how many train / eval subprocesses run at once (1 torch thread
-    each)."""
+    each); box_conditioning: RoboGrasp's `train --box-conditioning` (sum: the paper's)."""
 
     name: str
     demo_scale: float
@@ -64,6 +64,7 @@ class ReproducePreset:
     precision: str = "fp32"
     channels_last: bool = False
     detector_task_epochs: tuple[tuple[str, int], ...] = ()
+    box_conditioning: str = "sum"
 
     def detector_epochs_for(self, task: str) -> int | None:
         return dict(self.detector_task_epochs).get(task, self.detector_epochs)
@@ -76,10 +77,11 @@ PRESETS: dict[str, ReproducePreset] = {
     # Two CPU cores in under two hours (see docs/results/): 2 training seeds per model,
     # 20 held-out and 8 seen rollouts per target and model. What it trades for the time:
     # 1000 policy steps (the committed 1-seed run used 1500), bf16 autocast with NHWC
-    # convolutions (2.0x a step on this CPU), 12 detector epochs on PickBig (mAP50 passes
+    # convolutions where the CPU has native bf16 (2.0x a step with AMX; `auto` falls back to
+    # fp32 elsewhere, where bf16 is emulated and 10x slower), 12 detector epochs on PickBig (mAP50 passes
     # 0.98 by epoch 7 there; PickCup keeps 25, it needs 21: docs/benchmarks.md).
     "cpu": ReproducePreset("cpu", 0.1, "cpu", 1000, 400, None, None, 15.0, 2, train_seeds=2,
-                           eval_seen=4, eval_held_out=10, precision="bf16",
+                           eval_seen=4, eval_held_out=10, precision="auto",
                            channels_last=True, detector_task_epochs=(("pick_big", 12),)),
     # The paper's data and model sizes, for a GPU.
     "paper": ReproducePreset("paper", 1.0, "paper", None, 500, None, None, 15.0, 1,

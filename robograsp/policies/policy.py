@@ -46,9 +46,17 @@ class PolicyObservation:
 class Policy:
     def __init__(self, state: dict, device: str | torch.device = "cpu",
                  seed: int = 0, num_inference_steps: int | None = None,
-                 action_steps: int | None = None, gripper: str = "latch") -> None:
+                 action_steps: int | None = None, gripper: str = "latch",
+                 encode_on_observe: bool = False) -> None:
         """gripper: "latch" (the gripper command made decisive: robograsp/actions.py
-        GripperLatch, the default) or "raw" (the model's command as predicted)."""
+        GripperLatch, the default) or "raw" (the model's command as predicted).
+
+        Each observation step is encoded once, by itself, and its tokens are kept with the
+        history, so planning encodes only the steps it has not seen. encode_on_observe:
+        encode every step as it is observed (while the previous chunk executes) rather than
+        when a plan needs it; a running robot then waits only for the newest frame and the
+        sampler between chunks, at the price of encoding steps no plan may use. The plans
+        are the same either way (tests/policies/test_training.py)."""
         where = state.get("path", "checkpoint")
         self.config: PolicyConfig = config_from_dict(PolicyConfig, state["policy_config"], where)
         if num_inference_steps is not None:
@@ -78,6 +86,10 @@ class Policy:
         self._latch = GripperLatch() if gripper == "latch" and "gripper" in self.action_layout \
             else None
         self._seed = seed
+        # Models that encode step by step (DiffusionPolicyModel); a registered model without
+        # `encode_step` gets the whole history at every plan.
+        self._per_step = hasattr(self.model, "encode_step")
+        self.encode_on_observe = encode_on_observe and self._per_step
         self._history: deque[dict] = deque(maxlen=self.config.n_obs_steps)
         self._generator = torch.Generator(self.device)
         self.reset()
@@ -86,9 +98,10 @@ class Policy:
     def load(cls, path: str | Path, device: str | torch.device = "cpu",
              expect_policy: str | None = None, seed: int = 0,
              num_inference_steps: int | None = None,
-             action_steps: int | None = None, gripper: str = "latch") -> Policy:
+             action_steps: int | None = None, gripper: str = "latch",
+             encode_on_observe: bool = False) -> Policy:
         return cls(checkpoint.load(path, expect_policy, map_location=device), device, seed,
-                   num_inference_steps, action_steps, gripper)
+                   num_inference_steps, action_steps, gripper, encode_on_observe)
 
     @property
     def kind(self) -> str:
@@ -128,6 +141,8 @@ class Policy:
         """Push one step into the history without planning (while a chunk executes, the
         history must still advance every control step, as it did in training)."""
         feats = self._features(obs)
+        if self.encode_on_observe:
+            self._step_tokens(feats)
         if not self._history:
             for _ in range(self.config.n_obs_steps - 1):
                 self._history.append(feats)
@@ -157,15 +172,33 @@ class Policy:
     @torch.no_grad()
     def predict_horizon(self) -> np.ndarray:
         """The whole predicted horizon (H, A) for the current history (for plotting)."""
-        cfg = self.config
         hist = list(self._history)
+        if self._per_step:
+            tokens = self.model.join_steps([self._step_tokens(h) for h in hist])
+            actions = self.model.sample_tokens(tokens, self._generator)[0]
+        else:
+            actions = self.model.sample(self._batch(hist), self._generator)[0]
+        return self.action_normalizer.unnormalize(actions.double().cpu()).numpy()
+
+    def _batch(self, hist: list[dict]) -> dict:
+        """Steps (oldest first) -> the model's (1, len(hist), ...) normalised batch."""
+        cfg = self.config
         images = {c: center_crop(torch.stack([h["images"][c] for h in hist]).float()
                                  .div_(255.0), cfg.crop_size)[None].to(self.device)
                   for c in cfg.cameras}
         low = torch.from_numpy(np.stack([h["low_dim"] for h in hist]))[None]
         box = torch.from_numpy(np.stack([h["box"] for h in hist]))[None]
-        batch = {"images": images,
-                 "low_dim": self.low_dim_normalizer.normalize(low).float().to(self.device),
-                 "box": box.to(self.device)}
-        actions = self.model.sample(batch, self._generator)[0]
-        return self.action_normalizer.unnormalize(actions.double().cpu()).numpy()
+        return {"images": images,
+                "low_dim": self.low_dim_normalizer.normalize(low).float().to(self.device),
+                "box": box.to(self.device)}
+
+    @torch.no_grad()
+    def _step_tokens(self, step: dict) -> torch.Tensor:
+        """One step's tokens, encoded on first use and kept in the step (the first
+        observation of a rollout pads the history several times: encoded once)."""
+        if "tokens" not in step:
+            b = self._batch([step])
+            step["tokens"] = self.model.encode_step(
+                {c: v[:, 0] for c, v in b["images"].items()}, b["low_dim"][:, 0],
+                b["box"][:, 0])
+        return step["tokens"]

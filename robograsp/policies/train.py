@@ -12,7 +12,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -109,6 +109,19 @@ def train_policy(data: list[Path], policy_cfg: PolicyConfig, train_cfg: TrainCon
             dist.destroy_process_group()
 
 
+def native_bf16(dev: torch.device) -> bool:
+    """Whether `dev` computes bfloat16 natively (autocast elsewhere is an emulation that
+    costs far more than it saves)."""
+    if dev.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if dev.type == "cpu":
+        try:  # oneDNN's own test: AMX or AVX512-BF16
+            return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        except (AttributeError, RuntimeError):
+            return False
+    return False
+
+
 def _train(data: list[Path], policy_cfg: PolicyConfig, train_cfg: TrainConfig, out: Path,
            resume: bool, dev: torch.device, rank: _Dist, backbone_weights: Path | None,
            include_failures: bool, progress: bool | None, t_start: float) -> TrainResult:
@@ -124,6 +137,12 @@ def _train(data: list[Path], policy_cfg: PolicyConfig, train_cfg: TrainConfig, o
         saved_train = config_from_dict(TrainConfig, state["train_config"], state["path"])
         train_cfg = TrainConfig(**{**config_to_dict(saved_train), "steps": train_cfg.steps})
         policy_cfg = saved_policy
+    if train_cfg.precision == "auto":
+        train_cfg = replace(train_cfg, precision="bf16" if native_bf16(dev) else "fp32")
+    elif train_cfg.precision == "bf16" and not native_bf16(dev):
+        print(f"warning: --precision bf16 on {dev}: this device has no native bfloat16 "
+              "(no AMX or AVX512-BF16 on a CPU), so autocast emulates it, about 10x slower "
+              "than fp32; --precision auto picks fp32 here", file=sys.stderr, flush=True)
     if train_cfg.num_threads:
         torch.set_num_threads(train_cfg.num_threads)
     show = (sys.stderr.isatty() if progress is None else progress) and rank.main

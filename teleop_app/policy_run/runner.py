@@ -227,7 +227,10 @@ class PolicyRunner:
             import torch
 
             torch.set_num_threads(config.num_threads)
-            policy = Policy.load(config.checkpoint, device=config.device, seed=config.seed)
+            # Frames are encoded as they come, while the chunk executes: the arm then waits
+            # between chunks only for the newest frame and the sampler.
+            policy = Policy.load(config.checkpoint, device=config.device, seed=config.seed,
+                                 encode_on_observe=True)
             detector = self._load_detector(config.detector)
             self.policy = policy
             self.box_source = self._box_source(policy, config, detector)

@@ -21,7 +21,7 @@ from robograsp.policies import checkpoint
 from robograsp.policies.config import preset
 from robograsp.policies.dataset import DatasetError, PolicyDataset, find_episodes
 from robograsp.policies.policy import Policy, PolicyObservation
-from robograsp.policies.train import read_metrics, train_policy
+from robograsp.policies.train import native_bf16, read_metrics, train_policy
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -134,11 +134,37 @@ def test_policy_act_is_repeatable_after_reset(pick_big_episodes: Path, tmp_path:
     assert fewer.config.num_inference_steps == 2 and fewer.act(obs).shape == first.shape
 
 
+@pytest.mark.parametrize("conditioning", ["sum", "token"])
+def test_planning_from_frames_encoded_one_by_one_matches_the_whole_history(
+        pick_big_episodes: Path, tmp_path: Path, conditioning: str) -> None:
+    """A running policy encodes each frame once (when planned, or as it is observed); its
+    plans must be those of encoding the whole history at every plan, step after step of a
+    real episode, with a box that changes."""
+    cfg, tcfg = _quick(steps=2)
+    cfg = replace(cfg, box_conditioning=conditioning)
+    run = train_policy([pick_big_episodes], cfg, tcfg, tmp_path / "run", progress=False)
+    lazy = Policy.load(run.run_dir, action_steps=1)
+    eager = Policy.load(run.run_dir, action_steps=1, encode_on_observe=True)
+    whole = Policy.load(run.run_dir, action_steps=1)
+    whole._per_step = False  # the model gets the stacked history, as registered models do
+    with EpisodeReader(find_episodes([pick_big_episodes])[0]) as ep:
+        poses = ep.array(schema.EE_POSE)
+        steps = [PolicyObservation({c: ep.image(c, t) for c in ep.camera_names}, poses[t],
+                                   0.1 * t, np.array([0, 0.4 + 0.02 * t, 0.5, 0.1, 0.1, 0.9]))
+                 for t in range(6)]
+    for t, obs in enumerate(steps):
+        plans = [p.act(obs) for p in (lazy, eager, whole)]
+        assert np.allclose(plans[0], plans[1], atol=1e-6), t
+        assert np.allclose(plans[0], plans[2], atol=1e-4), t
+    assert all("tokens" in h for h in eager._history)
+
+
 def test_bf16_channels_last_learns_as_fp32_does(pick_big_episodes: Path,
                                                  tmp_path: Path) -> None:
-    """The `cpu` reproduction trains with bf16 autocast and NHWC convolutions: the loss
-    must fall as it does in fp32 on the same data and seed, the checkpoint must stay float32
-    and load into the fp32 Policy, and the run must be repeatable."""
+    """The `cpu` reproduction trains with bf16 autocast and NHWC convolutions (where the CPU
+    has native bf16): the loss must fall as it does in fp32 on the same data and seed, the
+    checkpoint must stay float32 and load into the fp32 Policy, and the run must be
+    repeatable."""
     cfg, tcfg = _quick(steps=60, log_every=20, checkpoint_every=60)
     fp32 = train_policy([pick_big_episodes], cfg, tcfg, tmp_path / "fp32", progress=False)
     fast_cfg = replace(tcfg, precision="bf16", channels_last=True)
@@ -163,6 +189,12 @@ def test_bf16_channels_last_learns_as_fp32_does(pick_big_episodes: Path,
     assert chunk.shape == (cfg.n_action_steps, 4) and np.isfinite(chunk).all()
     with pytest.raises(ConfigError, match="precision"):
         replace(tcfg, precision="fp8")
+    # `auto` (the cpu reproduction's): bf16 only where the CPU has it natively; the run
+    # records what it resolved to, so a resume on another machine keeps it.
+    auto = train_policy([pick_big_episodes], cfg, replace(tcfg, steps=1, precision="auto"),
+                        tmp_path / "auto", progress=False)
+    resolved = checkpoint.load(auto.checkpoint)["train_config"]["precision"]
+    assert resolved == ("bf16" if native_bf16(torch.device("cpu")) else "fp32")
 
 
 def test_bad_inputs_give_clear_errors(pick_big_episodes: Path, tmp_path: Path) -> None:
