@@ -26,7 +26,12 @@
     const c = s.control || {};
     const rec = s.recording ? `● REC ${(s.episode_seconds || 0).toFixed(1)} s` +
       ` · ${s.frames || 0} frames` : (s.recorder_state || "idle");
-    const who = c.you ? "you control the robot" :
+    const run = s.policy_run || {};
+    // While a policy drives, the seat is still the operator's (a grip takes over), but the
+    // board must not tell them that they are moving the arm.
+    const driving = run.state === "policy";
+    const who = driving ? "the policy drives" + (c.you ? " · grip to take over" : "") :
+      c.you ? "you control the robot" :
       (c.operator ? `watching: ${c.operator} controls` : "nobody controls: move to take it");
     const safety = `safety ${s.safety_state || "?"}` +
       (s.rejected_jumps ? ` · ${s.rejected_jumps} jumps refused` : "") +
@@ -35,7 +40,6 @@
       `prompt: none · target ${s.target || "?"}`;
     const lines = [rec, s.engaged ? "clutch ENGAGED" : "clutch released", who, safety, prompt];
     // A policy run: what it is about to do (its plan is drawn on the front panel too).
-    const run = s.policy_run || {};
     if (run.state === "policy" && run.plan) {
       lines.push(`policy drives · ${run.plan.steps} steps planned · ` +
         (run.plan.closes_in === null ? "gripper stays open" :

@@ -9,7 +9,9 @@ controller position, and the clutch maps hand displacement to target displacemen
 
 from __future__ import annotations
 
+import os
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -334,10 +336,17 @@ def test_the_board_shows_the_policys_plan_and_the_take_over(
             "(window.__xrHud.lines[5] || '').startsWith('policy drives')", timeout=60_000)
         line = _board(page)[5]
         assert "steps planned" in line and ("gripper" in line or "closes in" in line), line
+        assert _board(page)[2].startswith("the policy drives"), _board(page)
+        if shots := os.environ.get("ROBOGRASP_SCREENSHOT_DIR"):  # docs/images, on request
+            drawn = page.evaluate("() => window.__xrVideo.drawn")  # frames with the plan
+            page.wait_for_function("(n) => window.__xrVideo.drawn >= n + 3", arg=drawn,
+                                   timeout=20_000)
+            page.screenshot(path=str(Path(shots) / "headset_policy_run.png"))
         _button(page, "squeeze", 1.0)  # the grip takes the arm, as on the dashboard
         page.wait_for_function(
             "(window.__xrHud.lines[5] || '').startsWith('policy paused')", timeout=10_000)
         assert app.app.runner.state == "operator"
+        assert _board(page)[2] == "you control the robot", _board(page)
         _button(page, "squeeze", 0.0)
     finally:
         app.app.runner.stop()
