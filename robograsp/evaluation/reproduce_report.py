@@ -140,8 +140,10 @@ def _chart(rows: list[dict], metric: str, path: Path) -> None:
                       yerr=np.array([lo, hi]), capsize=2, label=f"{model} (twin)")
         ax.bar_label(bars, fmt="%.0f", fontsize=7)
         ref = [_paper_mean(rows, t, model, metric) for t, _ in groups]
-        ax.bar(x + (i + 0.5) * width, ref, width, color="white", edgecolor=colours[model],
-               hatch="//", label=f"{model} (paper, real robot, mean over targets)")
+        if not np.isnan(ref).all():  # the variants have no paper row: no empty legend
+            ax.bar(x + (i + 0.5) * width, ref, width, color="white",
+                   edgecolor=colours[model], hatch="//",
+                   label=f"{model} (paper, real robot, mean over targets)")
     ax.set_xticks(x, [f"{t}\n{s}" for t, s in groups], fontsize=8)
     ax.set_ylim(0, 135)
     ax.set_yticks(range(0, 101, 20))
