@@ -16,8 +16,9 @@ against the reference's, both 8 layers x 256, 4 heads, horizon 10, 2 observation
 Training: one AdamW step of forward + backward per batch of 64, on a fixed batch of
 realistic shapes, timed after a warm-up step, the models alternating. act(): one action
 chunk with 10 DDIM steps from a fresh 2-step history (both models encode both steps, as the
-reference's `predict_action` does at every call). A third row is this project's model
-as `robograsp train --precision bf16 --channels-last` runs it (the reference trains fp32).
+reference's `predict_action` does at every call). A third row, where the CPU has native
+bf16, is this project's model as `robograsp train --precision bf16 --channels-last` runs it
+(the reference trains fp32).
 `act_streaming_ms`: the same chunk the way `Policy` plans on a running robot, the older
 step's tokens kept from when it arrived, so only the newest frame is encoded (the plan is the
 same: tests/policies/test_training.py).
@@ -41,6 +42,7 @@ from benchmarks.common import machine_info
 from robograsp.policies.config import PolicyConfig
 from robograsp.policies.features import box_feature_dim
 from robograsp.policies.model import DiffusionPolicyModel, count_parameters
+from robograsp.policies.train import native_bf16
 
 ACTION_DIM = 4
 BATCH = 64
@@ -113,12 +115,16 @@ def run(reference: type, steps: int, acts: int) -> dict[str, object]:
     torch.manual_seed(0)
     theirs = DiffusionPolicyModel(cfg, box_dim, ACTION_DIM)
     theirs.noise_net = ReferenceNoiseNet(reference, cfg)
-    torch.manual_seed(0)
-    fast = DiffusionPolicyModel(cfg, box_dim, ACTION_DIM).to(memory_format=torch.channels_last)
-    # "robograsp_bf16": the same model as `robograsp trains it with --precision bf16
-    # --channels-last` (docs/policies.md); the reference's own training runs fp32.
-    models = {"robograsp": ours, "reference": theirs, "robograsp_bf16": fast}
-    bf16 = {"robograsp": False, "reference": False, "robograsp_bf16": True}
+    models = {"robograsp": ours, "reference": theirs}
+    bf16 = {"robograsp": False, "reference": False}
+    if native_bf16(torch.device("cpu")):
+        # "robograsp_bf16": the same model as `robograsp train --precision bf16
+        # --channels-last` trains it (docs/policies.md); the reference's runs fp32. Without
+        # native bf16 it is an emulation about 10x slower, and `auto` would not pick it.
+        torch.manual_seed(0)
+        models["robograsp_bf16"] = DiffusionPolicyModel(cfg, box_dim, ACTION_DIM).to(
+            memory_format=torch.channels_last)
+        bf16["robograsp_bf16"] = True
     opts = {k: torch.optim.AdamW(m.parameters(), lr=1e-4) for k, m in models.items()}
     batch = make_batch(cfg, box_dim, np.random.default_rng(0))
     gen = torch.Generator().manual_seed(0)
@@ -178,10 +184,13 @@ def run(reference: type, steps: int, acts: int) -> dict[str, object]:
     out["act_ratio"] = round(ref["act_ms_p50"] / r["act_ms_p50"], 3)  # type: ignore[index]
     out["act_streaming_ratio"] = round(ref["act_ms_p50"]  # type: ignore[index]
                                        / r["act_streaming_ms_p50"], 3)  # type: ignore[index]
-    fast_r = out["robograsp_bf16"]
-    out["train_ratio_bf16"] = round(fast_r["train_samples_per_s_median"]  # type: ignore[index]
-                                    / ref["train_samples_per_s_median"], 3)  # type: ignore[index]
-    out["act_ratio_bf16"] = round(ref["act_ms_p50"] / fast_r["act_ms_p50"], 3)  # type: ignore[index]
+    if "robograsp_bf16" in out:
+        fast_r = out["robograsp_bf16"]
+        out["train_ratio_bf16"] = round(fast_r["train_samples_per_s_median"]  # type: ignore[index]
+                                        / ref["train_samples_per_s_median"], 3)  # type: ignore[index]
+        out["act_ratio_bf16"] = round(ref["act_ms_p50"] / fast_r["act_ms_p50"], 3)  # type: ignore[index]
+    else:
+        out["robograsp_bf16"] = "skipped: this CPU has no native bf16 (AMX / AVX512-BF16)"
     return out
 
 
@@ -216,10 +225,11 @@ def main() -> int:
           f"act() 10 DDIM steps: robograsp {r['act_ms_p50']} ms, reference "
           f"{ref['act_ms_p50']} ms (x{result['act_ratio']} faster), streaming (only the "
           f"newest frame encoded) {r['act_streaming_ms_p50']} ms "
-          f"(x{result['act_streaming_ratio']}); with bf16 + "
-          f"channels-last: {result['robograsp_bf16']['train_samples_per_s_median']} "  # type: ignore[index]
-          f"samples/s (x{result['train_ratio_bf16']}), act() "
-          f"{result['robograsp_bf16']['act_ms_p50']} ms (x{result['act_ratio_bf16']})")
+          f"(x{result['act_streaming_ratio']})")
+    fast = result["robograsp_bf16"]
+    print(f"with bf16 + channels-last: {fast['train_samples_per_s_median']} samples/s "  # type: ignore[index]
+          f"(x{result['train_ratio_bf16']}), act() {fast['act_ms_p50']} ms "  # type: ignore[index]
+          f"(x{result['act_ratio_bf16']})" if isinstance(fast, dict) else f"bf16: {fast}")
     print(json.dumps(result))
     if args.out is not None:
         args.out.write_text(json.dumps(result, indent=1))
