@@ -8,6 +8,7 @@ from pathlib import Path
 
 from robograsp.evaluation.evaluate import DEFAULT_SEED
 from robograsp.evaluation.reproduce_plan import TASKS
+from robograsp.policies.config import BOX_CONDITIONING
 from robograsp.tasks.registry import TASK_NAMES
 
 
@@ -86,7 +87,7 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     r.add_argument("--parallel", type=int, default=None,
                    help="train / eval subprocesses at once (default: the preset's)")
-    r.add_argument("--box-conditioning", choices=["sum", "token"], default=None,
+    r.add_argument("--box-conditioning", choices=BOX_CONDITIONING, default=None,
                    help="how RoboGrasp reads its box (train --box-conditioning; default: "
                    "the preset's)")
     r.set_defaults(handler=_cmd_reproduce)

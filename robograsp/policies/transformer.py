@@ -97,8 +97,8 @@ class TransformerForDiffusion(nn.Module):
     def forward(self, sample: torch.Tensor, timestep: torch.Tensor,
                 obs_tokens: torch.Tensor) -> torch.Tensor:
         """sample (B, H, A) noisy actions, timestep (B,), obs_tokens (B, To * tokens_per_step,
-        n_emb), step-major by kind ([obs_1..obs_To, box_1..box_To]) -> predicted noise
-        (B, H, A)."""
+        n_emb), every observation token first, then every box token ([obs_1..obs_To,
+        box_1..box_To]) -> predicted noise (B, H, A)."""
         b = sample.shape[0]
         if timestep.ndim == 0:
             timestep = timestep.expand(b)
