@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 
@@ -107,5 +108,39 @@ class TransformerForDiffusion(nn.Module):
         cond = self.cond_encoder(cond, mask=self.cond_mask) if self.cond_is_transformer \
             else self.cond_encoder(cond)
         x = self.drop(self.input_emb(sample) + self.pos_emb)
-        x = self.decoder(x, cond, tgt_mask=self.causal_mask, memory_mask=self.memory_mask)
+        if self.training or torch.is_grad_enabled():
+            x = self.decoder(x, cond, tgt_mask=self.causal_mask, memory_mask=self.memory_mask)
+        else:
+            x = self._decode_inference(x, cond)
         return self.head(self.ln_f(x))
+
+    def _decode_inference(self, x: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
+        """The decoder stack without nn.TransformerDecoderLayer's per-call checks, over the
+        same weights: at act() time (batch 1, a few dozen tokens) those checks, not the
+        arithmetic, are most of a DDIM step. Pre-norm layers, GELU, no dropout (eval only);
+        the same result as `self.decoder` to float rounding (tests/policies/test_model.py)."""
+        for layer in self.decoder.layers:
+            h = layer.norm1(x)
+            x = x + _attend(layer.self_attn, h, h, self.causal_mask)
+            x = x + _attend(layer.multihead_attn, layer.norm2(x), memory, self.memory_mask)
+            x = x + layer.linear2(F.gelu(layer.linear1(layer.norm3(x))))
+        return x
+
+
+def _attend(mha: nn.MultiheadAttention, query: torch.Tensor, kv: torch.Tensor,
+            mask: torch.Tensor) -> torch.Tensor:
+    """nn.MultiheadAttention's arithmetic (packed in-projection, scaled dot product with an
+    additive mask, out-projection) for batch-first inputs, with nothing else."""
+    e, heads = query.shape[-1], mha.num_heads
+    w, b = mha.in_proj_weight, mha.in_proj_bias
+    if query is kv:
+        q, k, v = F.linear(query, w, b).chunk(3, dim=-1)
+    else:
+        q = F.linear(query, w[:e], b[:e])
+        k, v = F.linear(kv, w[e:], b[e:]).chunk(2, dim=-1)
+    bsz, lq, lk = q.shape[0], q.shape[1], k.shape[1]
+    q = q.view(bsz, lq, heads, e // heads).transpose(1, 2)
+    k = k.view(bsz, lk, heads, e // heads).transpose(1, 2)
+    v = v.view(bsz, lk, heads, e // heads).transpose(1, 2)
+    out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask.to(q.dtype))
+    return mha.out_proj(out.transpose(1, 2).reshape(bsz, lq, e))
