@@ -141,9 +141,9 @@ def run(reference: type, steps: int, acts: int) -> dict[str, object]:
     one = {"images": {c: v[:1] for c, v in batch["images"].items()},
            "low_dim": batch["low_dim"][:1], "box": batch["box"][:1]}
 
-    def step(k: int) -> tuple:
-        return ({c: v[:, k] for c, v in one["images"].items()}, one["low_dim"][:, k],
-                one["box"][:, k])
+    def step(k: int) -> dict:  # step k of `one` as a one-step batch
+        return {"images": {c: v[:, k:k + 1] for c, v in one["images"].items()},
+                "low_dim": one["low_dim"][:, k:k + 1], "box": one["box"][:, k:k + 1]}
     with torch.no_grad():
         for m in models.values():
             m.eval()
@@ -154,9 +154,9 @@ def run(reference: type, steps: int, acts: int) -> dict[str, object]:
                 with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16[name]):
                     m.sample(one, gen)
                 act_ms[name].append((time.perf_counter() - t0) * 1000.0)
-            older = ours.encode_step(*step(0))  # encoded when it arrived, a period ago
+            older = ours.encode(step(0))  # encoded when it arrived, a period ago
             t0 = time.perf_counter()
-            ours.sample_tokens(ours.join_steps([older, ours.encode_step(*step(1))]), gen)
+            ours.sample_tokens(ours.join_steps([older, ours.encode(step(1))]), gen)
             stream_ms.append((time.perf_counter() - t0) * 1000.0)
     out: dict[str, object] = {"size": {"backbone": cfg.backbone, "crop": list(cfg.crop_size),
                                        "cameras": list(cfg.cameras), "n_emb": cfg.n_emb,

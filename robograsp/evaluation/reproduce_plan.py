@@ -78,8 +78,8 @@ PRESETS: dict[str, ReproducePreset] = {
     # 20 held-out and 8 seen rollouts per target and model. What it trades for the time:
     # 1000 policy steps (the committed 1-seed run used 1500), bf16 autocast with NHWC
     # convolutions where the CPU has native bf16 (2.0x a step with AMX; `auto` falls back to
-    # fp32 elsewhere, where bf16 is emulated and 10x slower), 12 detector epochs on PickBig (mAP50 passes
-    # 0.98 by epoch 7 there; PickCup keeps 25, it needs 21: docs/benchmarks.md).
+    # fp32 elsewhere, where bf16 is emulated and 10x slower), 12 detector epochs on PickBig
+    # (mAP50 passes 0.98 by epoch 7 there; PickCup keeps 25, it needs 21: docs/benchmarks.md).
     "cpu": ReproducePreset("cpu", 0.1, "cpu", 1000, 400, None, None, 15.0, 2, train_seeds=2,
                            eval_seen=4, eval_held_out=10, precision="auto",
                            channels_last=True, detector_task_epochs=(("pick_big", 12),)),

@@ -41,6 +41,10 @@ class DiffusionPolicyModel(nn.Module):
         self.scheduler = make_scheduler(cfg)
 
     def encode(self, batch: dict) -> torch.Tensor:
+        """(B, To * tokens_per_step, n_emb) tokens of a batch of histories. A step's tokens
+        depend on that step alone (each camera frame is encoded by itself, the projection
+        is per step), so a running policy encodes each step once, as a one-step batch, and
+        `join_steps` reassembles the history."""
         return self.obs_encoder(batch["images"], batch["low_dim"],
                                 batch["box"] if self.cfg.use_grasp_box else None)
 
@@ -60,19 +64,10 @@ class DiffusionPolicyModel(nn.Module):
         """DDIM-sample (B, H, A) normalised actions conditioned on the observations."""
         return self.sample_tokens(self.encode(batch), generator)
 
-    def encode_step(self, images: dict[str, torch.Tensor], low_dim: torch.Tensor,
-                    box: torch.Tensor) -> torch.Tensor:
-        """One observation step, (B, ...) without the time axis -> its tokens (B,
-        tokens_per_step, n_emb). A step's tokens depend on that step alone (each camera frame
-        is encoded by itself, the projection is per step), so a running policy encodes each
-        frame once as it arrives and `join_steps` reassembles the history."""
-        return self.obs_encoder({c: v[:, None] for c, v in images.items()}, low_dim[:, None],
-                                box[:, None] if self.cfg.use_grasp_box else None)
-
     @staticmethod
     def join_steps(steps: list[torch.Tensor]) -> torch.Tensor:
-        """encode_step outputs, oldest first -> the (B, To * tokens_per_step, n_emb) tokens
-        `encode` gives for the same history ([obs_1..obs_To, box_1..box_To])."""
+        """`encode` of one-step batches, oldest first -> the (B, To * tokens_per_step, n_emb)
+        tokens `encode` gives for the whole history ([obs_1..obs_To, box_1..box_To])."""
         return torch.stack(steps, dim=2).flatten(1, 2)
 
     @torch.no_grad()

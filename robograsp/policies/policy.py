@@ -86,9 +86,10 @@ class Policy:
         self._latch = GripperLatch() if gripper == "latch" and "gripper" in self.action_layout \
             else None
         self._seed = seed
-        # Models that encode step by step (DiffusionPolicyModel); a registered model without
-        # `encode_step` gets the whole history at every plan.
-        self._per_step = hasattr(self.model, "encode_step")
+        # Models that sample from encoded steps (DiffusionPolicyModel); a registered model
+        # without `join_steps` / `sample_tokens` gets the whole history at every plan.
+        self._per_step = hasattr(self.model, "join_steps") and hasattr(self.model,
+                                                                        "sample_tokens")
         self.encode_on_observe = encode_on_observe and self._per_step
         self._history: deque[dict] = deque(maxlen=self.config.n_obs_steps)
         self._generator = torch.Generator(self.device)
@@ -197,8 +198,5 @@ class Policy:
         """One step's tokens, encoded on first use and kept in the step (the first
         observation of a rollout pads the history several times: encoded once)."""
         if "tokens" not in step:
-            b = self._batch([step])
-            step["tokens"] = self.model.encode_step(
-                {c: v[:, 0] for c, v in b["images"].items()}, b["low_dim"][:, 0],
-                b["box"][:, 0])
+            step["tokens"] = self.model.encode(self._batch([step]))
         return step["tokens"]

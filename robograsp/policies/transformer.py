@@ -40,7 +40,6 @@ class TransformerForDiffusion(nn.Module):
         super().__init__()
         self.horizon = horizon
         self.n_obs_steps = n_obs_steps
-        self.tokens_per_step = tokens_per_step
         self.input_emb = nn.Linear(action_dim, n_emb)
         self.pos_emb = nn.Parameter(torch.zeros(1, horizon, n_emb))
         self.time_emb = SinusoidalEmbedding(n_emb)
