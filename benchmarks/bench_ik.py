@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from benchmarks.common import BenchResult, Sizes, make_twin, stats_ms, table
+from robograsp.actions import Action
 from robograsp.control.ee_controller import EEController
 from robograsp.control.ik import IKController
 from robograsp.geometry import Pose, rotation_angle
@@ -42,7 +43,7 @@ def bench_ik(robot: RobotSpec, sizes: Sizes) -> BenchResult:
 
             twin.reset(draw_scene(get_task("pick_cup"), "demo", 0, 0, "grey_mug").placement)
             controller = EEController(twin, ik)  # re-seeds the IK from the twin's arm
-            controller.run(target_at(0.0).pos, 0.0, 2.5)  # get onto the circle and settle
+            controller.run(Action(target_at(0.0).pos, 0.0), 2.5)  # get onto the circle and settle
             settled_mm = float(np.linalg.norm(twin.ee_pose().pos - target_at(0.0).pos)) * 1e3
             times, ik_err, arm_err, rot_err = [], [], [], []
             n = int(round(sizes.ik_periods * period / dt))

@@ -59,8 +59,9 @@ def bench_physics(robot: RobotSpec, sizes: Sizes) -> BenchResult:
                 start = time.perf_counter()
                 done_at = None
                 while twin.time < 15.0:
-                    position, gripper = expert.act(0.1)
-                    goal = Pose.make(position, controller.orientation)
+                    action = expert.act(0.1)
+                    gripper = action.gripper
+                    goal = Pose.make(action.position, controller.orientation)
                     for _ in range(10):
                         t0 = time.perf_counter()
                         q = ik.step(goal, ik_dt)

@@ -17,6 +17,7 @@ import h5py
 import mujoco
 import numpy as np
 
+from robograsp.actions import Action
 from robograsp.control.ik import IKController
 from robograsp.episode import run_episode
 from robograsp.experts.scripted import ScriptedExpert
@@ -144,7 +145,7 @@ def run_expert_episode(twin: Twin, ik: IKController, rng: np.random.Generator, f
     dt = 1.0 / fps
     expert = ScriptedExpert(twin, twin.target, rng, twin.ee_pose().pos)
 
-    def act(i: int) -> tuple[np.ndarray, float]:
+    def act(i: int) -> Action:
         if on_step is not None:
             on_step(i)
         return expert.act(dt)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from robograsp.actions import ACTION_LAYOUT
+from robograsp.actions import Action
 from robograsp.control.ik import IKController
 from robograsp.data.meta import CameraInfo, EpisodeMeta
 from robograsp.data.writer import EpisodeWriter
@@ -133,12 +133,12 @@ def _run_episode(cfg: CollectConfig, task: TaskSpec, twin: Twin, ik: IKControlle
     expert = ScriptedExpert(twin, twin.target, rng, twin.ee_pose().pos)
     writer = _open_writer(cfg, task, twin, placement, rng) if cfg.record else None
 
-    def act(_step: int) -> tuple[np.ndarray, float]:
+    def act(_step: int) -> Action:
         obs = observe(twin, render=cfg.record)  # what the cameras see before the action
-        position, gripper = expert.act(dt)
+        action = expert.act(dt)
         if writer is not None:
-            writer.add_step(**obs.as_step(), action=np.array([*position, gripper]))
-        return position, gripper
+            writer.add_step(**obs.as_step(), action=action.vector(task.action_layout))
+        return action
 
     try:
         out = run_episode(twin, ik, act, fps=cfg.fps, max_seconds=cfg.max_seconds,
@@ -165,7 +165,7 @@ def _open_writer(cfg: CollectConfig, task: TaskSpec, twin: Twin, placement: int,
         if task.prompted else None
     meta = EpisodeMeta(
         task=task.name, target=twin.target, robot=twin.robot.name, source="expert",
-        fps=cfg.fps, class_names=task.class_names, action_layout=ACTION_LAYOUT,
+        fps=cfg.fps, class_names=task.class_names, action_layout=task.action_layout,
         joint_names=twin.robot.arm_joints, object_names=twin.objects, prompt_box=prompt,
         seed=cfg.seed, placement=placement,
     )

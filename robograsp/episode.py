@@ -1,8 +1,8 @@
 """The one episode loop in the twin: `robograsp collect` (the scripted expert), `robograsp
 eval` (a policy) and the benchmarks all step an episode through `run_episode`.
 
-Each control step (1 / fps of sim time) asks the actor for an action (tool position in the
-base frame, gripper 0 open..1 closed), holds it for the step through the EE controller
+Each control step (1 / fps of sim time) asks the actor for an action (`Action`: tool
+position in the base frame, wrist yaw, gripper 0 open..1 closed), holds it for the step through the EE controller
 (IK at 100 Hz), and watches success and grasps on every physics tick. The episode ends
 `settle_seconds` after the task first succeeds (so a lift that does not hold is seen), or
 at `max_seconds` of sim time.
@@ -13,14 +13,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from robograsp.actions import Action
 from robograsp.control.ee_controller import EEController
 from robograsp.control.ik import IKController
-from robograsp.geometry import FloatArray
 from robograsp.sim.twin import Twin
 from robograsp.tasks.metrics import GraspMonitor, SuccessMonitor
 
-# The action for control step i: (tool position (3,), gripper); called once per step.
-Actor = Callable[[int], tuple[FloatArray, float]]
+# The action for control step i; called once per step.
+Actor = Callable[[int], Action]
 
 
 @dataclass(frozen=True)
@@ -47,8 +47,7 @@ def run_episode(twin: Twin, ik: IKController, actor: Actor, *, fps: float,
     done_at: float | None = None
     steps = 0
     while twin.time < max_seconds:
-        position, gripper = actor(steps)
-        controller.run(position, gripper, dt, on_tick)
+        controller.run(actor(steps), dt, on_tick)
         steps += 1
         if success.success and done_at is None:
             done_at = twin.time

@@ -62,3 +62,27 @@ def rotation_angle(q_a: ArrayLike, q_b: ArrayLike) -> float:
     """Angle [rad] of the rotation between two unit quaternions."""
     dot = abs(float(np.dot(np.asarray(q_a, dtype=np.float64), np.asarray(q_b, dtype=np.float64))))
     return 2.0 * float(np.arccos(min(dot, 1.0)))
+
+
+def yaw_quat(yaw: float) -> FloatArray:
+    """(w, x, y, z) of a rotation by `yaw` [rad] about the base z axis."""
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+def quat_mul(q_a: ArrayLike, q_b: ArrayLike) -> FloatArray:
+    """The rotation q_a applied after q_b."""
+    out = np.zeros(4)
+    mujoco.mju_mulQuat(out, np.asarray(q_a, dtype=np.float64), np.asarray(q_b, dtype=np.float64))
+    return out
+
+
+def yaw_of(quat: ArrayLike) -> float:
+    """Heading [rad] about base z of a frame's x axis (for a frame that stands upright)."""
+    x_axis = quat_to_mat(quat)[:, 0]
+    return float(np.arctan2(x_axis[1], x_axis[0]))
+
+
+def wrap_half_turn(angle: float) -> float:
+    """`angle` [rad] modulo pi, in [-pi/2, pi/2): a parallel gripper turned by half a turn
+    grasps the same way, so a wrist yaw means the same at a and a + pi."""
+    return float((angle + np.pi / 2) % np.pi - np.pi / 2)

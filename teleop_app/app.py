@@ -29,6 +29,7 @@ from robograsp.errors import RoboGraspError
 from robograsp.http_guard import HostRule
 from robograsp.sim.robot_spec import load_robot_spec
 from robograsp.sim.scene import SceneConfig
+from robograsp.tasks.registry import get_task
 from teleop_app.config import AppConfig
 from teleop_app.control.loop import ControlLoop, LoopConfig
 from teleop_app.control.process import LoopProcess
@@ -92,7 +93,8 @@ class TeleopApp:
         self.xr = XRInput(on_button=self._on_xr_button)
         self.safety_config = SafetyConfig()
         loop_config = LoopConfig(rate_hz=cfg.control_hz, realtime_priority=cfg.loop_priority,
-                                 pose_ticks=cfg.pose_ticks)
+                                 pose_ticks=cfg.pose_ticks,
+                                 wrist_yaw="yaw" in get_task(cfg.task).action_layout)
         self.loop: ControlLoop | LoopProcess
         if cfg.loop_process:
             self.loop = LoopProcess(self.robot, cfg.robot, self.xr, self.safety_config,
@@ -296,6 +298,12 @@ class TeleopApp:
                 self.loop.jog(np.array(arg))
             elif action == "gripper":
                 self.loop.nudge_gripper(arg[0])
+            elif action == "turn":
+                if not self.loop.wrist_yaw:
+                    self.session.notify(f"{self.robot.twin.task.name} holds the wrist "
+                                        "top-down: Z / C turn it only in a wrist-yaw task")
+                    return
+                self.loop.turn(arg[0])
         except RoboGraspError as exc:  # a dead loop process: shown, the page stays connected
             self.session.notify(f"error: {exc}")
             return

@@ -8,7 +8,7 @@
   const statusEl = document.getElementById("status");
   const controlEl = document.getElementById("control");
   const takeButton = document.getElementById("take-control");
-  const keys = new Set(["w", "a", "s", "d", "r", "f", "q", "e", " ", "Backspace"]);
+  const keys = new Set(["w", "a", "s", "d", "r", "f", "q", "e", "z", "c", " ", "Backspace"]);
   let ws = null;
   function connect() {
     ws = new WebSocket(url);

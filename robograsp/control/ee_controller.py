@@ -1,7 +1,7 @@
 """End-effector target -> IK -> joint targets on the twin, for one control period.
 
-Actions (from an expert, a policy or a replay) are held for one control period, during
-which the IK runs at `ik_hz` and the physics at the twin's rate. Expert data and policy
+Actions (from an expert, a policy or a replay; `robograsp.actions.Action`) are held for one
+control period, during which the IK runs at `ik_hz` and the physics at the twin's rate. Expert data and policy
 rollouts go through this same path, so an action means the same thing in both.
 """
 
@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from robograsp.actions import Action, tool_orientation
 from robograsp.control.ik import IKController
 from robograsp.geometry import FloatArray, Pose
 from robograsp.sim.twin import Twin
@@ -21,8 +22,9 @@ class EEController:
 
     def __init__(self, twin: Twin, ik: IKController, ik_hz: float = 100.0,
                  orientation: FloatArray | None = None) -> None:
-        """orientation: the tool's target (wxyz); default the robot's top-down grasp
-        (`RobotSpec.tool_down`: approach straight down, fingers closing along base y)."""
+        """orientation: the tool's target (wxyz) at yaw 0; default the robot's top-down
+        grasp (`RobotSpec.tool_down`: approach straight down, fingers closing along base
+        y). An action's yaw turns it about base z."""
         self.twin = twin
         self.ik = ik
         self.ik_dt = 1.0 / ik_hz
@@ -30,13 +32,14 @@ class EEController:
                                       else orientation, dtype=np.float64)
         self.ik.reset(twin.arm_qpos())
 
-    def run(self, position: FloatArray, gripper: float, duration: float,
+    def run(self, action: Action, duration: float,
             on_tick: Callable[[float], None] | None = None) -> None:
-        """Track tool position (3,) [m, base frame] and gripper command for `duration` [s].
+        """Track an action (tool position, wrist yaw, gripper) for `duration` [s].
 
         `on_tick(gripper)` runs after every IK tick, for monitors that watch contacts.
         """
-        target = Pose.make(position, self.orientation)
+        gripper = action.gripper
+        target = Pose.make(action.position, tool_orientation(self.orientation, action.yaw))
         n = max(1, int(round(duration / self.ik_dt)))
         for _ in range(n):
             q = self.ik.step(target, self.ik_dt)

@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from robograsp.actions import ACTION_LAYOUT
 from robograsp.control.ik import IKController
 from robograsp.detection.detector import GraspDetector
 from robograsp.errors import ConfigError
@@ -166,10 +165,10 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
     policy = policy or Policy.load(cfg.checkpoint, device=cfg.device,
                                    num_inference_steps=cfg.inference_steps,
                                    action_steps=cfg.action_steps, gripper=cfg.gripper)
-    if tuple(policy.action_layout) != ACTION_LAYOUT:
-        raise ConfigError(f"{cfg.checkpoint}: action layout {policy.action_layout}; the twin "
-                          f"evaluates {list(ACTION_LAYOUT)}")
     task = get_task(cfg.task)
+    if tuple(policy.action_layout) != task.action_layout:
+        raise ConfigError(f"{cfg.checkpoint}: action layout {list(policy.action_layout)}; "
+                          f"task {task.name} is executed as {list(task.action_layout)}")
     if detector is None and cfg.detector is not None and policy.config.use_grasp_box \
             and not task.prompted:
         detector = GraspDetector(cfg.detector, device=cfg.device)

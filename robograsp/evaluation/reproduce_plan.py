@@ -18,7 +18,7 @@ from robograsp.tasks.spec import TargetSpec
 # The paper's three tasks (Table 1), then the variants where the box must carry the target
 # (no paper numbers: the paper has no such rows).
 PAPER_TASKS = ("pick_big", "pick_cup", "pick_goods")
-TASKS = (*PAPER_TASKS, "pick_big_confusers", "pick_goods_shuffled")
+TASKS = (*PAPER_TASKS, "pick_big_confusers", "pick_goods_shuffled", "pick_cup_yaw")
 MODELS = ("dp", "robograsp")
 MODEL_LABEL = {"dp": "DP", "robograsp": "RoboGrasp"}
 

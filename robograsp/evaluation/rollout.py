@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robograsp.actions import Action
 from robograsp.box_sources import resolve
 from robograsp.control.ik import IKController
 from robograsp.data.schema import NO_BOX
@@ -76,7 +77,7 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
     queue: deque[np.ndarray] = deque()
     result = RolloutResult(False, 0, 0, 0.0, 0, source)
 
-    def act(_step: int) -> tuple[np.ndarray, float]:
+    def act(_step: int) -> Action:
         nonlocal prompt
         images = {c: twin.render(c) for c in policy.config.cameras}
         if source == "detector":
@@ -107,7 +108,7 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
         if record_frames:
             frame = images[FRONT_CAMERA]
             result.frames.append(on_frame(frame, box) if on_frame else frame)
-        return action[:3], float(np.clip(action[3], 0.0, 1.0))
+        return Action.from_vector(policy.action_layout, action)
 
     out = run_episode(twin, ik, act, fps=fps, max_seconds=max_seconds,
                       settle_seconds=settle_seconds)

@@ -88,5 +88,5 @@ def build_scene(robot: RobotSpec, task: TaskSpec, target: str | None, placement:
 
     for name in task.target(target).present:
         x, y = placement.positions[name]
-        task.object(name).add_to(world, np.array([x, y, 0.0005]))
+        task.object(name).add_to(world, np.array([x, y, 0.0005]), placement.yaw(name))
     return spec.compile()

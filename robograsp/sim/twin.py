@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from robograsp.errors import ConfigError
-from robograsp.geometry import FloatArray, Pose
+from robograsp.geometry import FloatArray, Pose, yaw_quat
 from robograsp.sim.gl_compat import before_first_gl_context
 from robograsp.sim.robot_spec import RobotSpec
 from robograsp.sim.scene import FRONT_CAMERA, WRIST_CAMERA, SceneConfig, build_scene
@@ -72,7 +72,7 @@ class Twin:
         for name in self.objects:
             x, y = placement.positions[name]
             adr = self._obj_qadr[name]
-            self.data.qpos[adr:adr + 7] = [x, y, 0.0005, 1.0, 0.0, 0.0, 0.0]
+            self.data.qpos[adr:adr + 7] = [x, y, 0.0005, *yaw_quat(placement.yaw(name))]
         self.command(q, 0.0)
         mujoco.mj_forward(self.model, self.data)
         self.step(0.2)  # let objects settle onto the table before anything is recorded

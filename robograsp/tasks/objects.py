@@ -66,9 +66,11 @@ class ObjectSpec:
     parts: tuple[tuple[int, tuple[float, ...], tuple[float, float, float], tuple[float, ...]], ...]
     quats: tuple[tuple[float, float, float, float], ...] = field(default=())
 
-    def add_to(self, world: mujoco.MjsBody, pos: FloatArray) -> mujoco.MjsBody:
-        """Add this object as a free body named `name` to a spec's worldbody at `pos`."""
-        body = world.add_body(name=self.name, pos=list(pos))
+    def add_to(self, world: mujoco.MjsBody, pos: FloatArray, yaw: float = 0.0) -> mujoco.MjsBody:
+        """Add this object as a free body named `name` to a spec's worldbody at `pos`,
+        turned by `yaw` [rad] about z."""
+        body = world.add_body(name=self.name, pos=list(pos),
+                              quat=[math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
         body.add_freejoint(name=f"{self.name}_free")
         n = len(self.parts)
         geom_mass = self.mass / n

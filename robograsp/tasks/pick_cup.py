@@ -4,8 +4,20 @@ Grey mug (handle), blue plastic cup (wall: one finger inside, one outside), red 
 (diameter), and the few-shot pair: a second blue plastic cup grasped by its diameter and a
 green mug grasped by its handle. Few-shot targets use the first 2 and 1 positions, as in the
 paper's Table 1 (10 and 5 demos). Objects are never rotated.
+
+PickCup-yaw (`pick_cup_yaw`, a variant): the same cups and placements, with each mug
+turned to a random heading in [-90, 90] deg every episode (handle from base -y through +x,
+away from the arm, to +y), so its handle faces a different way each time and the grasp
+needs the wrist turned to match: the task's actions carry the wrist yaw
+(`[x, y, z, yaw, gripper]`). The cylinder cups are not turned: they look and grasp the
+same at any heading, so turning them would only move a grasp region that nothing in the
+image shows.
 """
 
+import math
+from dataclasses import replace
+
+from robograsp.actions import TOP_DOWN_YAW
 from robograsp.tasks.objects import diameter_cup, mug, wall_cup
 from robograsp.tasks.spec import TargetSpec, TaskSpec
 
@@ -34,3 +46,6 @@ PICK_CUP = TaskSpec(
         _target("green_mug", 1, 5),
     ),
 )
+
+PICK_CUP_YAW = replace(PICK_CUP, name="pick_cup_yaw", turned=("grey_mug", "green_mug"),
+                       yaw_range=math.pi / 2, action_layout=TOP_DOWN_YAW)

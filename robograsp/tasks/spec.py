@@ -7,10 +7,11 @@ grasp regions, and `robograsp.tasks.metrics` scores it. The three paper tasks ar
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from robograsp.actions import TOP_DOWN, check_layout
 from robograsp.errors import TaskError, unknown_choice
 from robograsp.tasks.objects import ObjectSpec
 
@@ -47,12 +48,17 @@ class Appearance:
 @dataclass(frozen=True)
 class Placement:
     """Where each present object starts: name -> (x, y) [m] in the base frame, on the table;
-    and, for tasks that randomise it, how the scene looks."""
+    for tasks that turn objects, name -> heading [rad] about z (absent: 0); and, for tasks
+    that randomise it, how the scene looks."""
 
     index: int
     positions: dict[str, tuple[float, float]]
     split: str = "seen"  # "seen": a paper layout + jitter; "held-out": see held_out()
     appearance: Appearance | None = None
+    yaws: dict[str, float] = field(default_factory=dict)
+
+    def yaw(self, name: str) -> float:
+        return self.yaws.get(name, 0.0)
 
 
 @dataclass(frozen=True)
@@ -89,6 +95,10 @@ class TaskSpec:
     appearance: randomise lighting, table colour and object tints per episode (a range of
         +-appearance around the defaults: 0.4 = lights at 60-140 %); 0 keeps the scene
         as built.
+    turned: objects placed at a uniform random heading in [-yaw_range, yaw_range] [rad]
+        each episode (the others stand at heading 0).
+    action_layout: the actions of this task's episodes and policies (robograsp/actions.py);
+        a task that turns objects needs the wrist yaw.
     """
 
     name: str
@@ -97,6 +107,23 @@ class TaskSpec:
     jitter: float = 0.01
     prompted: bool = False
     appearance: float = 0.0
+    turned: tuple[str, ...] = ()
+    yaw_range: float = 0.0
+    action_layout: tuple[str, ...] = TOP_DOWN
+
+    def __post_init__(self) -> None:
+        check_layout(self.action_layout, f"task {self.name}")
+        names = {o.name for o in self.objects}
+        unknown = [o for o in self.turned if o not in names]
+        if unknown:
+            raise TaskError(f"task {self.name}: turned objects {unknown} are not among its "
+                            f"objects {sorted(names)}")
+        if self.turned and not 0.0 < self.yaw_range <= np.pi / 2:
+            raise TaskError(f"task {self.name}: yaw_range {self.yaw_range} must be in "
+                            "(0, pi/2] when objects are turned")
+        if self.turned and "yaw" not in self.action_layout:
+            raise TaskError(f"task {self.name} turns objects but its action layout "
+                            f"{list(self.action_layout)} has no wrist yaw")
 
     @property
     def class_names(self) -> tuple[str, ...]:
@@ -137,7 +164,7 @@ class TaskSpec:
             dx, dy = rng.uniform(-self.jitter, self.jitter, size=2)
             positions[obj] = (x + float(dx), y + float(dy))
         return Placement(index=index, positions=positions,
-                         appearance=self._appearance(spec, rng))
+                         appearance=self._appearance(spec, rng), yaws=self._yaws(spec, rng))
 
     def _appearance(self, spec: TargetSpec, rng: np.random.Generator) -> Appearance | None:
         """Drawn after the positions, so tasks without it keep their draws unchanged."""
@@ -149,6 +176,11 @@ class TaskSpec:
         return Appearance(light=float(rng.uniform(1 - a, 1 + a)), table=table,  # type: ignore[arg-type]
                           tints={o: tuple(float(v) for v in rng.uniform(1 - a / 2, 1 + a / 2, 3))
                                  for o in spec.present})
+
+    def _yaws(self, spec: TargetSpec, rng: np.random.Generator) -> dict[str, float]:
+        """Drawn last, so tasks that turn nothing keep their draws unchanged."""
+        return {o: float(rng.uniform(-self.yaw_range, self.yaw_range))
+                for o in spec.present if o in self.turned}
 
     def demo_positions(self, obj: str) -> np.ndarray:
         """(n, 2): every layout position object `obj` has in any target of the task."""
@@ -184,4 +216,4 @@ class TaskSpec:
             dx, dy = rng.uniform(-self.jitter, self.jitter, size=2)
             positions[obj] = (float(x + dx), float(y + dy))
         return Placement(index=index, positions=positions, split="held-out",
-                         appearance=self._appearance(spec, rng))
+                         appearance=self._appearance(spec, rng), yaws=self._yaws(spec, rng))

@@ -18,9 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robograsp.actions import YAW_LIMIT, tool_orientation, wrist_yaw
 from robograsp.control.ik import IKController
 from robograsp.errors import ConfigError, RoboGraspError
-from robograsp.geometry import FloatArray, Pose
+from robograsp.geometry import FloatArray, Pose, rotation_angle
 from teleop_app.devices.robot import ArmPort
 from teleop_app.teleop.clutch import Calibration, Clutch
 from teleop_app.teleop.safety import SafetyConfig, SafetyFilter
@@ -35,15 +36,18 @@ PRESS = 0.5
 class Plan:
     """The current action of a planned source below the operator (a policy run,
     teleop_app/policy_run/): tool position (3,) [m] (None: planning, nothing to follow
-    yet), gripper 0..1, when it became current (time.monotonic() [s]) and how long it
-    holds [s]. A take-over by the headset or gizmo latches per `generation`: the loop
-    ignores that plan from then on, and only a new generation (a resume) follows again."""
+    yet), gripper 0..1, when it became current (time.monotonic() [s]), how long it
+    holds [s] and the wrist yaw [rad] (0 in the top-down layout; followed only in a
+    wrist-yaw task). A take-over by the headset or gizmo latches per `generation`: the
+    loop ignores that plan from then on, and only a new generation (a resume) follows
+    again."""
 
     pos: FloatArray | None
     gripper: float
     stamp: float
     period: float
     generation: int
+    yaw: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -51,11 +55,17 @@ class LoopConfig:
     """realtime_priority: run the loop thread under SCHED_FIFO at this priority (1-99; 0:
     normal scheduling). Other work on the machine (a browser rendering the dashboard, a
     training job) then cannot delay a tick; without the permission (CAP_SYS_NICE or an
-    rtprio limit) the loop runs normally and `scheduling` says why."""
+    rtprio limit) the loop runs normally and `scheduling` says why.
+
+    wrist_yaw: the starting task's actions carry the wrist yaw (robograsp/actions.py
+    TOP_DOWN_YAW): the headset's controller roll turns the wrist (teleop/clutch.py), a
+    plan's yaw is followed, and the gizmo keeps the current yaw. Off, every target is
+    top-down. A scene reset to another task changes it (`ControlLoop.set_wrist_yaw`)."""
 
     rate_hz: float = 200.0
     motion_scale: float = 1.0
     follow_rotation: bool = False
+    wrist_yaw: bool = False
     realtime_priority: int = 0
     # Answer each headset pose at once (an extra tick) instead of at the next slot.
     pose_ticks: bool = True
@@ -122,12 +132,15 @@ class ControlLoop:
         self.xr = xr
         self.config = config or LoopConfig()
         self.calibration = Calibration.default()
-        self.clutch = Clutch(self.config.motion_scale, self.config.follow_rotation)
+        # Every target keeps the wrist top-down in this arm's own tool-site frame (turned
+        # about base z only, in a wrist-yaw task).
+        self._down = robot.spec.tool_down
+        self.wrist_yaw = self.config.wrist_yaw  # follows the task (set_wrist_yaw)
+        self.clutch = Clutch(self.config.motion_scale, self.config.follow_rotation,
+                             turn_wrist=self._down if self.wrist_yaw else None)
         state = robot.read_state()
         ik.reset(state.q)
-        # Every target keeps the wrist top-down in this arm's own tool-site frame.
-        self._down = robot.spec.tool_down
-        start = Pose.make(state.ee_pose.pos, self._down)
+        start = Pose.make(state.ee_pose.pos, self._orientation_from(state.ee_pose.quat))
         self.safety = SafetyFilter(safety, start)
         self.gripper = 0.0
         self.source = "none"
@@ -156,16 +169,46 @@ class ControlLoop:
         self._pose = threading.Event()  # set when a pose arrives (in-process loop)
 
     # --- inputs from the dashboard ------------------------------------------------------
+    def _orientation_from(self, measured: FloatArray) -> FloatArray:
+        """The target orientation to start from, given the tool's measured one: top-down,
+        at the measured wrist yaw (within the actions' range) in a wrist-yaw task."""
+        if not self.wrist_yaw:
+            return self._down
+        yaw = float(np.clip(wrist_yaw(measured, self._down), -YAW_LIMIT, YAW_LIMIT))
+        return tool_orientation(self._down, yaw)
+
     def set_gizmo_target(self, position: FloatArray) -> None:
+        # The gizmo moves the tool, never turns it: it keeps the commanded orientation
+        # (top-down, or the wrist yaw the operator or a policy last set).
         with self._lock:
-            self._gizmo_target = Pose.make(position, self._down)
+            self._gizmo_target = Pose.make(position, self.safety.commanded.quat)
 
     def jog(self, delta: FloatArray) -> None:
         """Move the target by `delta` (3,) [m, base frame] from where it is now."""
         with self._lock:
             base = self._gizmo_target.pos if self._gizmo_target is not None else (
                 self.safety.commanded.pos)
-            self._gizmo_target = Pose.make(base + np.asarray(delta, dtype=np.float64), self._down)
+            self._gizmo_target = Pose.make(base + np.asarray(delta, dtype=np.float64),
+                                           self.safety.commanded.quat)
+
+    def set_wrist_yaw(self, enabled: bool) -> None:
+        """The task changed (a scene reset to another task): whether its actions carry
+        the wrist yaw. Takes effect from the resync that follows, which starts the target
+        from the arm (at home: top-down)."""
+        with self._lock:
+            self.wrist_yaw = bool(enabled)
+            self.clutch.release()
+            self.clutch.turn_wrist = self._down if self.wrist_yaw else None
+
+    def turn(self, delta: float) -> None:
+        """Turn the wrist by `delta` [rad] about base z from the target it has now (within
+        the actions' yaw range); a no-op where the task holds the wrist top-down."""
+        if not self.wrist_yaw:
+            return
+        with self._lock:
+            base = self._gizmo_target if self._gizmo_target is not None else self.safety.commanded
+            yaw = float(np.clip(wrist_yaw(base.quat, self._down) + delta, -YAW_LIMIT, YAW_LIMIT))
+            self._gizmo_target = Pose.make(base.pos, tool_orientation(self._down, yaw))
 
     def nudge_gripper(self, delta: float) -> None:
         with self._lock:
@@ -217,7 +260,7 @@ class ControlLoop:
     def _resync_locked(self) -> None:
         state = self.robot.read_state()
         self.ik.reset(state.q)
-        self.safety.reset(Pose.make(state.ee_pose.pos, self._down))
+        self.safety.reset(Pose.make(state.ee_pose.pos, self._orientation_from(state.ee_pose.quat)))
         self.clutch.release()
         self._gizmo_target = None
         self._gizmo_gripper = None
@@ -343,7 +386,9 @@ class ControlLoop:
             elif (plan is not None and plan.pos is not None
                   and plan.generation != self._taken_over):
                 # Like the gizmo, a plan: fed on the way so only glitches count as jumps.
-                desired = self._gizmo_step_towards(Pose.make(plan.pos, self._down))
+                yaw = plan.yaw if self.wrist_yaw else 0.0
+                desired = self._gizmo_step_towards(
+                    Pose.make(plan.pos, tool_orientation(self._down, yaw)))
                 gripper, source = plan.gripper, "policy"
                 age = max(0.0, now - plan.stamp - plan.period)  # held past its period: stale
                 self._gizmo_gripper = None  # a take-over keeps the policy's gripper
@@ -354,8 +399,9 @@ class ControlLoop:
                 gripper = self._gizmo_gripper if self._gizmo_gripper is not None else self.gripper
             commanded = self.safety.step(desired, dt, age)
             if source == "gizmo" and self._gizmo_target is not None and np.linalg.norm(
-                    self._gizmo_target.pos - commanded.pos) < 1e-4:
-                self._gizmo_target = None  # reached: hold here
+                    self._gizmo_target.pos - commanded.pos) < 1e-4 and rotation_angle(
+                    self._gizmo_target.quat, commanded.quat) < 1e-3:
+                self._gizmo_target = None  # reached (and turned, for a wrist turn): hold
             self.gripper = float(gripper)
             self.source = source
             q = self.ik.step(commanded, dt)
@@ -392,7 +438,7 @@ class ControlLoop:
         dist = float(np.linalg.norm(delta))
         if dist <= limit:
             return target
-        return Pose.make(self.safety.commanded.pos + delta * (limit / dist), self._down)
+        return Pose.make(self.safety.commanded.pos + delta * (limit / dist), target.quat)
 
     def status(self) -> LoopStatus:
         # Copies under the lock, statistics after: the tick waits on this lock, and a

@@ -192,7 +192,8 @@ class ChildLoop(ControlLoop):
             return
         self.set_plan(Plan(p.get(row, "pos").copy() if p.scalar(row, "has_pos") else None,
                            p.scalar(row, "gripper"), p.scalar(row, "stamp"),
-                           p.scalar(row, "period"), int(p.scalar(row, "generation"))))
+                           p.scalar(row, "period"), int(p.scalar(row, "generation")),
+                           p.scalar(row, "yaw")))
 
     def _write_status(self, scheduled: bool = True) -> None:
         if self._stats is None or (scheduled and self._reports % STATS_EVERY == 0):
@@ -261,6 +262,8 @@ def _serve(loop: ChildLoop, conn: Connection) -> None:
         "gizmo": lambda pos: loop.set_gizmo_target(np.asarray(pos)),
         "jog": lambda delta: loop.jog(np.asarray(delta)),
         "nudge_gripper": loop.nudge_gripper,
+        "turn": loop.turn,
+        "wrist_yaw": loop.set_wrist_yaw,
         "gripper": loop.set_gripper,
         "calibration": lambda rotation: loop.set_calibration(Calibration(np.asarray(rotation))),
     }

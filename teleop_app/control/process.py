@@ -59,6 +59,7 @@ class LoopProcess:
         self.robot = robot
         self.xr = xr
         self.config = config or LoopConfig()
+        self.wrist_yaw = self.config.wrist_yaw  # follows the task (set_wrist_yaw)
         n = len(robot.spec.arm_joints)
         self._state_layout = shared.arm_state_layout(n)
         self._command_layout = shared.arm_command_layout(n)
@@ -166,6 +167,13 @@ class LoopProcess:
     def jog(self, delta: FloatArray) -> None:
         self._send("jog", _finite(delta, 3, "jog"))
 
+    def set_wrist_yaw(self, enabled: bool) -> None:
+        self.wrist_yaw = bool(enabled)
+        self._send("wrist_yaw", self.wrist_yaw)
+
+    def turn(self, delta: float) -> None:
+        self._send("turn", _finite([delta], 1, "wrist turn")[0])
+
     def nudge_gripper(self, delta: float) -> None:
         self._send("nudge_gripper", _finite([delta], 1, "gripper nudge")[0])
 
@@ -200,7 +208,7 @@ class LoopProcess:
         self._slots["plan"].write(p.pack(
             present=1.0, has_pos=float(plan.pos is not None),
             pos=plan.pos if plan.pos is not None else 0.0, gripper=plan.gripper,
-            stamp=plan.stamp, period=plan.period, generation=plan.generation))
+            stamp=plan.stamp, period=plan.period, generation=plan.generation, yaw=plan.yaw))
 
     def taken_over(self, generation: int) -> bool:
         row = self._slots["status"].read()

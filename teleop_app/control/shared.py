@@ -149,7 +149,8 @@ def arm_command_layout(n_joints: int) -> Layout:
 
 
 # A policy run's current action (app -> loop), see control/loop.py Plan.
-PLAN = Layout.of(present=1, has_pos=1, pos=3, gripper=1, stamp=1, period=1, generation=1)
+PLAN = Layout.of(present=1, has_pos=1, pos=3, gripper=1, stamp=1, period=1, generation=1,
+                 yaw=1)
 # What the loop reports every tick (loop -> app); statistics refresh every few ticks.
 STATUS = Layout.of(
     commanded=7, gripper=1, engaged=1, source=1, safety_state=1, rejected_jumps=1,

@@ -1,7 +1,8 @@
 """Closed-loop policy runs from the app: the policy as one more source of the control loop.
 
     camera rig snapshot ─► PolicyObservation ─► Policy (own thread, at policy.fps)
-        └─ action queue: one [x, y, z, gripper] per policy period
+        └─ action queue: one action per policy period, in the task's layout
+           ([x, y, z, gripper], or [x, y, z, yaw, gripper]: robograsp/actions.py)
     runner ─► loop.set_plan(Plan) ─► ControlLoop tick (200 Hz) ─► safety filter ─► IK ─► robot
 
 The runner mirrors robograsp.evaluation.rollout.run_rollout in real time: every policy
@@ -31,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from robograsp.actions import Action
 from robograsp.box_sources import CHOICES, resolve
 from robograsp.data.schema import NO_BOX
 from robograsp.errors import ConfigError, RoboGraspError
@@ -96,6 +98,7 @@ class _Action:
     pos: FloatArray
     gripper: float
     stamp: float  # time.monotonic() when it became current [s]
+    yaw: float = 0.0
 
 
 class PolicyRunner:
@@ -167,7 +170,8 @@ class PolicyRunner:
         self.loop.set_plan(Plan(
             None if action is None else action.pos,
             0.0 if action is None else action.gripper,
-            0.0 if action is None else action.stamp, self._period, self._generation))
+            0.0 if action is None else action.stamp, self._period, self._generation,
+            0.0 if action is None else action.yaw))
 
     # --- lifecycle ----------------------------------------------------------------------
     def start(self, config: RunConfig) -> None:
@@ -231,6 +235,11 @@ class PolicyRunner:
             # between chunks only for the newest frame and the sampler.
             policy = Policy.load(config.checkpoint, device=config.device, seed=config.seed,
                                  encode_on_observe=True)
+            layout = self.robot.twin.task.action_layout
+            if tuple(policy.action_layout) != layout:
+                raise PolicyRunError(f"{config.checkpoint}: the policy's action layout "
+                                     f"{list(policy.action_layout)} is not this task's "
+                                     f"{list(layout)}")
             detector = self._load_detector(config.detector)
             self.policy = policy
             self.box_source = self._box_source(policy, config, detector)
@@ -297,10 +306,9 @@ class PolicyRunner:
             self.steps += 1
             with self._lock:
                 if self._state == "policy" and queue:
-                    action = queue.popleft()
-                    self._action = _Action(np.asarray(action[:3], dtype=np.float64),
-                                           float(np.clip(action[3], 0.0, 1.0)),
-                                           time.monotonic())
+                    action = Action.from_vector(policy.action_layout, queue.popleft())
+                    self._action = _Action(action.position, action.gripper,
+                                           time.monotonic(), action.yaw)
                     self._publish()
                     self.policy_steps += 1
             rate.sleep()
@@ -363,14 +371,16 @@ class PolicyRunner:
     # --- status -------------------------------------------------------------------------
     def intent(self) -> np.ndarray | None:
         """What the policy is about to do, while it drives: the chunk it executes (rows of
-        tool x, y, z and the gripper command, after the gripper rule) then the rest of the
-        predicted horizon; None while the operator has the arm or nothing runs."""
-        horizon, chunk = self.horizon, self.chunk
-        if self.state != "policy" or horizon is None or chunk is None:
+        tool x, y, z and the gripper command, after the gripper rule, whatever the
+        action layout) then the rest of the predicted horizon; None while the operator has
+        the arm or nothing runs."""
+        horizon, chunk, policy = self.horizon, self.chunk, self.policy
+        if self.state != "policy" or horizon is None or chunk is None or policy is None:
             return None
-        n_obs = self.policy.config.n_obs_steps if self.policy is not None else 1
-        rest = horizon[n_obs - 1 + len(chunk):]
-        return np.concatenate([chunk, rest]) if len(rest) else chunk
+        rest = horizon[policy.config.n_obs_steps - 1 + len(chunk):]
+        rows = np.concatenate([chunk, rest]) if len(rest) else chunk
+        columns = [policy.action_layout.index(c) for c in ("x", "y", "z", "gripper")]
+        return rows[:, columns]
 
     def _plan_status(self) -> dict[str, Any] | None:
         plan = self.intent()

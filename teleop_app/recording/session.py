@@ -20,7 +20,7 @@ from typing import Protocol
 
 import numpy as np
 
-from robograsp.actions import ACTION_LAYOUT
+from robograsp.actions import Action, wrist_yaw
 from robograsp.data.curate import Selection, relabel, remove
 from robograsp.data.meta import CameraInfo, EpisodeMeta
 from robograsp.errors import RoboGraspError
@@ -53,13 +53,16 @@ class SceneRobot(Protocol):
 
 class CommandSource(Protocol):
     """What recording needs of the control loop: the commanded action, recorded each
-    step, and a resync after the scene reset moves the arm home."""
+    step, and a resync after the scene reset moves the arm home (told first whether the
+    new task's actions carry the wrist yaw)."""
 
     @property
     def commanded(self) -> Pose: ...
 
     @property
     def gripper(self) -> float: ...
+
+    def set_wrist_yaw(self, enabled: bool) -> None: ...
 
     def resync(self) -> None: ...
 
@@ -121,7 +124,7 @@ class RecordingSession:
                 prompt = self.prompt.grasp_box()
             meta = EpisodeMeta(
                 task=task.name, target=twin.target, robot=twin.robot.name, source=source,
-                fps=self.rig.fps, class_names=task.class_names, action_layout=ACTION_LAYOUT,
+                fps=self.rig.fps, class_names=task.class_names, action_layout=task.action_layout,
                 joint_names=twin.robot.arm_joints, object_names=twin.objects,
                 prompt_box=prompt, seed=self.seed,
             )
@@ -186,6 +189,7 @@ class RecordingSession:
             if self.recorder.recording:
                 raise RoboGraspError("stop or discard the episode before resetting the scene")
             self.robot.reset_scene(task, target)
+            self.loop.set_wrist_yaw("yaw" in self.robot.twin.task.action_layout)
             self.loop.resync()
 
     # --- curation of this session's saved episodes (robograsp/data/curate.py) ----------
@@ -217,7 +221,11 @@ class RecordingSession:
 
     # --- internals ----------------------------------------------------------------------
     def _action(self) -> np.ndarray:
-        return np.array([*self.loop.commanded.pos, self.loop.gripper])
+        """The commanded action, in the task's layout (the wrist yaw where it has one)."""
+        layout = self.robot.twin.task.action_layout
+        commanded = self.loop.commanded
+        yaw = wrist_yaw(commanded.quat, self.robot.spec.tool_down) if "yaw" in layout else 0.0
+        return Action(commanded.pos, self.loop.gripper, yaw).vector(layout)
 
     def _on_recording_error(self, message: str) -> None:
         self._monitors = None

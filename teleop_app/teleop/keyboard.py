@@ -14,6 +14,7 @@ from teleop_app.teleop.xr_messages import VERSION, XRMessageError
 
 JOG_STEP = 0.01  # [m] per key press
 GRIPPER_STEP = 0.25
+TURN_STEP = 0.087  # [rad] per key press (5 deg): wrist-yaw tasks only
 
 # key -> (action, argument). Jogs are in the robot base frame (x forward, y left, z up).
 KEYMAP: dict[str, tuple[str, tuple[float, ...]]] = {
@@ -21,6 +22,7 @@ KEYMAP: dict[str, tuple[str, tuple[float, ...]]] = {
     "a": ("jog", (0.0, JOG_STEP, 0.0)), "d": ("jog", (0.0, -JOG_STEP, 0.0)),
     "r": ("jog", (0.0, 0.0, JOG_STEP)), "f": ("jog", (0.0, 0.0, -JOG_STEP)),
     "q": ("gripper", (-GRIPPER_STEP,)), "e": ("gripper", (GRIPPER_STEP,)),
+    "z": ("turn", (TURN_STEP,)), "c": ("turn", (-TURN_STEP,)),
     " ": ("record", ()), "Backspace": ("discard", ()),
 }
 

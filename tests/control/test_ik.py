@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from robograsp.actions import Action
 from robograsp.control.ee_controller import EEController
 from robograsp.control.ik import IKController
 from robograsp.errors import ConfigError
@@ -151,7 +152,7 @@ def test_twin_tracks_targets(spec: RobotSpec) -> None:
     with Twin(spec, task, None, placement) as twin:
         ee = EEController(twin, IKController(spec))
         for pos_target in targets:
-            ee.run(np.asarray(pos_target), gripper=0.0, duration=1.5)
+            ee.run(Action(np.asarray(pos_target), 0.0), duration=1.5)
             measured = twin.ee_pose()
             err = float(np.linalg.norm(measured.pos - pos_target))
             assert err < 3e-3, f"{spec.name}: tool {measured.pos} is {err * 1e3:.2f} mm off"

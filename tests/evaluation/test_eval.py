@@ -36,7 +36,8 @@ class ExpertAsPolicy:
     def __init__(self, twin: Twin, chunk: int = 8, aim_at: str | None = None) -> None:
         self.twin, self.chunk, self.aim_at = twin, chunk, aim_at
         self.config = PolicyConfig(policy="dp")
-        self.fps, self.kind, self.action_layout = 10.0, "expert", ["x", "y", "z", "gripper"]
+        self.fps, self.kind = 10.0, "expert"
+        self.action_layout = list(twin.task.action_layout)
         self.observed = 0
 
     def reset(self, seed: int | None = None) -> None:
@@ -51,15 +52,18 @@ class ExpertAsPolicy:
         # One action per call, repeated: the loop calls act() again only when the queue
         # is empty, so a 1-long chunk makes the expert closed-loop.
         self.observe(obs)
-        pos, grip = self.expert.act(1.0 / self.fps)
-        return np.array([[*pos, grip]])
+        return self.expert.act(1.0 / self.fps).vector(self.action_layout)[None]
 
 
-@pytest.mark.parametrize("task", ["pick_big", "pick_cup"])
-def test_the_expert_through_the_rollout_loop_succeeds(task: str) -> None:
+@pytest.mark.parametrize("task,target", [("pick_big", None), ("pick_cup", None),
+                                         ("pick_cup_yaw", "grey_mug")])
+def test_the_expert_through_the_rollout_loop_succeeds(task: str, target: str | None) -> None:
+    """pick_cup_yaw: a mug turned away, grasped only if the rollout executes the yaw column."""
     robot = load_robot_spec("rg6")
     spec = get_task(task)
-    target, placement = schedule(task, None, 1000, 1)
+    target, placement = schedule(task, target, 1000, 1)
+    if spec.turned:
+        assert abs(placement.yaw(target)) > 0.9, placement
     with Twin(robot, spec, target, placement) as twin:
         actor = ExpertAsPolicy(twin)
         out = run_rollout(actor, twin, IKController(robot), fps=10.0,  # type: ignore[arg-type]
@@ -189,6 +193,16 @@ def test_a_detector_of_another_task_is_refused_before_any_rollout(
     cfg = EvalConfig(checkpoint=quick_runs["robograsp"], task="pick_cup", episodes=1,
                      detector=tiny_detector)  # trained on PickGoods' classes
     with pytest.raises(ConfigError, match="lack target"):
+        evaluate(cfg, progress=False)
+
+
+def test_a_top_down_policy_is_refused_on_a_wrist_yaw_task(quick_runs: dict[str, Path]) -> None:
+    """A checkpoint that cannot turn the wrist would score turned mugs as if it tried."""
+    from robograsp.errors import ConfigError
+
+    cfg = EvalConfig(checkpoint=quick_runs["dp"], task="pick_cup_yaw", episodes=1)
+    with pytest.raises(ConfigError, match=r"action layout \['x', 'y', 'z', 'gripper'\]; "
+                                          r"task pick_cup_yaw is executed as"):
         evaluate(cfg, progress=False)
 
 

@@ -106,6 +106,36 @@ def test_overfitting_two_demos_reproduces_their_actions(two_episodes: Path,
     assert np.mean(side_ok) > 0.95
 
 
+def test_overfitting_two_turned_mugs_reproduces_the_wrist_yaw(turned_mug_episodes: Path,
+                                                               tmp_path: Path) -> None:
+    """The yaw action `[x, y, z, yaw, gripper]`: trained on two demos of the same mug at the
+    same spot turned opposite ways, the policy turns the wrist the way each demo did. Its
+    state carries no yaw, so it can read the way only from the images."""
+    cfg, tcfg = _quick(steps=600, batch_size=32, lr=3e-3, log_every=50,
+                       checkpoint_every=600)
+    cfg = replace(cfg, box_dropout=0.0)
+    result = train_policy([turned_mug_episodes], cfg, tcfg, tmp_path / "run", progress=False)
+    policy = Policy.load(result.checkpoint)
+    assert policy.action_layout == ["x", "y", "z", "yaw", "gripper"]
+    yaw_err, side_ok = [], []
+    for path in find_episodes([turned_mug_episodes]):
+        with EpisodeReader(path) as ep:
+            ee, grip = ep.array(schema.EE_POSE), ep.array(schema.GRIPPER)
+            box, action = ep.array(schema.GRASP_BOX), ep.array(schema.ACTION)
+            policy.reset()
+            for t in range(len(ep)):
+                chunk = policy.act(PolicyObservation(
+                    {c: ep.image(c, t) for c in ep.camera_names}, ee[t], float(grip[t, 0]),
+                    box[t]))
+                assert chunk.shape == (cfg.n_action_steps, 5)
+                yaw_err.append(abs(chunk[0, 3] - action[t, 3]))
+                if abs(action[t, 3]) > 0.3:
+                    side_ok.append(np.sign(chunk[0, 3]) == np.sign(action[t, 3]))
+    assert len(side_ok) > 40
+    assert np.mean(side_ok) > 0.95, np.mean(side_ok)
+    assert np.median(yaw_err) < 0.15, np.median(yaw_err)
+
+
 def test_policy_act_is_repeatable_after_reset(pick_big_episodes: Path, tmp_path: Path) -> None:
     cfg, tcfg = _quick(steps=2)
     run = train_policy([pick_big_episodes], cfg, tcfg, tmp_path / "run", progress=False)

@@ -19,14 +19,13 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from robograsp.bus.protocol import ArmCommand, ArmState, BusMessageError, Keys
+from robograsp.bus.protocol import ArmCommand, ArmState, Keys
 from robograsp.bus.session import BusConfig, open_session
 from robograsp.hardware.sim_arm import SimArmConfig, SimArmDriver
 from robograsp.nodes.arm_node import ArmNode, ArmNodeConfig
 from robograsp.sim.robot_spec import load_robot_spec
 from teleop_app.app import TeleopApp
-from teleop_app.teleop.keyboard import is_command_message
-from teleop_app.teleop.xr_messages import MAX_MESSAGE_BYTES, XRMessageError, parse_xr_frame
+from teleop_app.teleop.xr_messages import MAX_MESSAGE_BYTES
 from tests.teleop_app.conftest import free_port, run_async, start_app
 from tests.teleop_app.test_xr_websocket import xr_frame
 
@@ -54,16 +53,29 @@ def _set(msg: dict[str, Any], path: tuple[str, ...], value: object) -> dict[str,
     return msg
 
 
-FIELDS = [("v",), ("type",), ("seq",), ("t",), ("head",), ("head", "p"), ("controllers",),
-          ("controllers", "right"), ("controllers", "right", "p"),
-          ("controllers", "right", "q"), ("controllers", "right", "buttons"),
-          ("controllers", "right", "axes")]
-BAD_VALUES = st.one_of(
-    st.sampled_from([None, True, "1", [], {}, -1, 2, 1e308, -1e308, float("nan"),
-                     float("inf"), [float("nan")] * 3, [1e9, 0, 0], [0, 0, 0, 5.0],
-                     [0, 0], ["a", "b", "c"], [True, False, True], list(range(40))]),
-    st.text(max_size=20), st.integers(), st.floats(),
-    st.lists(st.floats(), max_size=6))
+NAN, INF = float("nan"), float("inf")
+_NUMBERS_BAD = [None, "1", True, NAN, INF, -INF, [], {}]  # where a finite number belongs
+_VEC3_BAD = [None, "x", 1.0, [], [0, 0], [0, 0, 0, 0], [NAN] * 3, [INF, 0, 0],
+             ["a", "b", "c"], [True, False, True], [1e9, 0, 0]]
+# Each field with values the protocol (docs/protocol.md, "XR frames") forbids there, so
+# every message drawn below must be rejected by construction: nothing is filtered through
+# the parser under test, and a parser that starts accepting one of them fails the test.
+XR_BAD: dict[tuple[str, ...], list[object]] = {
+    ("v",): [None, "1", 0, 2, 1.5, [], {}],
+    ("type",): [None, 1, "", "xr_frames", "key ", [], {}],
+    ("seq",): [None, "1", -1, 1.5, True, NAN, [], {}],
+    ("t",): _NUMBERS_BAD,
+    ("head",): ["x", 1, True, [], {"p": [0, 1.6, 0]}],
+    ("head", "p"): _VEC3_BAD,
+    ("controllers",): [None, "x", 1, True, [], [{"p": [0, 0, 0]}]],
+    ("controllers", "right"): [None, "x", 1, True, []],
+    ("controllers", "right", "p"): _VEC3_BAD,
+    ("controllers", "right", "q"): [None, [], [0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 5.0],
+                                    [NAN, 0, 0, 1], [0, 0, 0, INF], ["0", 0, 0, 1]],
+    ("controllers", "right", "buttons"): ["x", 1, [2.0], [-0.5], [NAN], [INF], ["1"],
+                                          [0.0] * 17, [{}]],
+    ("controllers", "right", "axes"): ["x", 1, [1.5], [-1.01], [NAN], ["0"], [0.0] * 17],
+}
 
 
 @st.composite
@@ -71,12 +83,13 @@ def bad_message(draw: st.DrawFn) -> str | bytes:
     kind = draw(st.sampled_from(["field", "field", "field", "text", "bytes", "padded",
                                  "hand", "key"]))
     if kind == "field":
-        msg = _set(_moving_frame(), draw(st.sampled_from(FIELDS)), draw(BAD_VALUES))
+        field = draw(st.sampled_from(sorted(XR_BAD)))
+        msg = _set(_moving_frame(), field, draw(st.sampled_from(XR_BAD[field])))
         return json.dumps(msg)  # NaN / Infinity as JS literals: what a buggy client sends
-    if kind == "text":
-        return draw(st.text(max_size=200))
+    if kind == "text":  # never a JSON object with v == 1
+        return draw(st.text(max_size=200).filter(lambda t: '"v"' not in t))
     if kind == "bytes":
-        return draw(st.binary(max_size=200))
+        return draw(st.binary(max_size=200).filter(lambda b: b'"v"' not in b))
     if kind == "padded":  # valid content, but over the message size limit
         return json.dumps({**_moving_frame(), "pad": "x" * (MAX_MESSAGE_BYTES + 1)})
     if kind == "hand":
@@ -86,16 +99,6 @@ def bad_message(draw: st.DrawFn) -> str | bytes:
         return json.dumps(msg)
     return json.dumps({"v": draw(st.sampled_from([0, 2, "1", None])), "type": "key",
                        "key": draw(st.sampled_from(["w", "nope", " "]))})
-
-
-def _rejected_locally(raw: str | bytes) -> bool:
-    if is_command_message(raw) is not None:
-        return True  # key messages with a bad version are rejected by parse_key
-    try:
-        parse_xr_frame(raw)
-    except XRMessageError:
-        return True
-    return False
 
 
 async def _status(session: aiohttp.ClientSession, app: TeleopApp) -> dict[str, Any]:
@@ -110,8 +113,7 @@ async def _engaged(ws: aiohttp.ClientWebSocketResponse, n: int = 8) -> None:
 
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(batch=st.lists(bad_message().filter(_rejected_locally), min_size=1,
-                    max_size=12))
+@given(batch=st.lists(bad_message(), min_size=1, max_size=12))
 def test_rejected_ws_messages_are_counted_and_never_move_the_target(
         app: TeleopApp, batch: list[str | bytes]) -> None:
 
@@ -201,7 +203,16 @@ def _command_json() -> dict[str, Any]:
     return json.loads(ArmCommand(np.full(6, 0.3), 1.0, 7, time.time()).encode())
 
 
-CMD_FIELDS = ["v", "type", "seq", "stamp", "gripper", "q"]
+# As XR_BAD, for the arm command (docs/protocol.md, "arm_command"); every field is required.
+CMD_BAD: dict[str, list[object]] = {
+    "v": [None, "1", 0, 2, 1.5, [], {}],
+    "type": [None, 1, "", "arm_state", "arm_command ", []],
+    "seq": [None, "1", -1, 1.5, True, NAN, []],
+    "stamp": _NUMBERS_BAD,
+    "gripper": [*_NUMBERS_BAD, -0.01, 1.01, 1e9],
+    "q": [None, "x", [], [0.3] * 5, [0.3] * 7, [0.3] * 65, ["0.3"] * 6, [True] * 6,
+          [NAN] * 6, [0.3] * 5 + [INF]],
+}
 
 
 @st.composite
@@ -209,33 +220,29 @@ def bad_payload(draw: st.DrawFn) -> bytes:
     kind = draw(st.sampled_from(["field", "field", "drop", "bytes", "huge"]))
     msg = _command_json()
     if kind == "field":
-        msg[draw(st.sampled_from(CMD_FIELDS))] = draw(BAD_VALUES)
+        field = draw(st.sampled_from(sorted(CMD_BAD)))
+        msg[field] = draw(st.sampled_from(CMD_BAD[field]))
     elif kind == "drop":
-        msg.pop(draw(st.sampled_from(CMD_FIELDS)))
-    elif kind == "bytes":
-        return draw(st.binary(max_size=300))
+        msg.pop(draw(st.sampled_from(sorted(CMD_BAD))))
+    elif kind == "bytes":  # never a JSON object with v == 1
+        return draw(st.binary(max_size=300).filter(lambda b: b'"v"' not in b))
     else:
         msg["pad"] = "x" * (64 * 1024 + 1)
     return json.dumps(msg).encode()
 
 
-def _rejected_by_protocol(raw: bytes) -> bool:
-    try:
-        ArmCommand.decode(raw, 6)
-    except BusMessageError:
-        return True
-    return False
-
-
 @settings(max_examples=25, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
-@given(batch=st.lists(bad_payload().filter(_rejected_by_protocol), min_size=1,
-                    max_size=10))
+@given(batch=st.lists(bad_payload(), min_size=1, max_size=10))
 def test_rejected_bus_commands_are_counted_and_never_reach_the_arm(
         arm_node: tuple[zenoh.Session, Keys, ArmNode], batch: list[bytes]) -> None:
     hub, keys, node = arm_node
     applied, rejected = node.applied, node.rejected
-    publisher = hub.declare_publisher(keys.arm_command("rg6"))
+    # BLOCK: zenoh's default for a publisher drops messages when its queue is full, as on
+    # a loaded machine; this test counts every message the node sees, so none may be lost
+    # on the way (the node's own counting is what it tests).
+    publisher = hub.declare_publisher(keys.arm_command("rg6"),
+                                      congestion_control=zenoh.CongestionControl.BLOCK)
     try:
         for raw in batch:
             publisher.put(raw)

@@ -12,6 +12,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from robograsp.actions import Action
 from robograsp.control.ee_controller import EEController
 from robograsp.control.ik import IKController
 from robograsp.experts.scripted import ScriptedExpert
@@ -48,8 +49,8 @@ def run(robot: RobotSpec, ik: IKController, task_name: str, target: str, *,
             success.update()
 
         while twin.time < seconds and not success.success:
-            position, gripper = expert.act(0.1)
-            controller.run(position, gripper, 0.1, tick)
+            action = expert.act(0.1)
+            controller.run(action, 0.1, tick)
         monitor.close()
         lifted = {n: float(twin.object_pose(n).pos[2]) - start_z[n] for n in twin.objects}
     return Outcome(success.success, monitor.attempts, monitor.successes, lifted)
@@ -107,13 +108,13 @@ def test_regrasp_counts_two_attempts(rg6, rg6_ik) -> None:
         controller = EEController(twin, rg6_ik)
         monitor = GraspMonitor(twin, "big_block")
         above = twin.object_pose("big_block").pos + np.array([0.0, 0.0, 0.15])
-        controller.run(above, 0.0, 1.5, monitor.update)
-        controller.run(above, 1.0, 0.8, monitor.update)  # closes on nothing
-        controller.run(above, 0.0, 0.8, monitor.update)
+        controller.run(Action(above, 0.0), 1.5, monitor.update)
+        controller.run(Action(above, 1.0), 0.8, monitor.update)  # closes on nothing
+        controller.run(Action(above, 0.0), 0.8, monitor.update)
         expert = ScriptedExpert(twin, "big_block", rng, twin.ee_pose().pos)
         while twin.time < 9.0:
-            position, gripper = expert.act(0.1)
-            controller.run(position, gripper, 0.1, monitor.update)
+            action = expert.act(0.1)
+            controller.run(action, 0.1, monitor.update)
         monitor.close()
     assert monitor.attempts == 2
     assert monitor.successes == 1
@@ -130,7 +131,7 @@ def _above_block(rg6, rg6_ik, seed: int = 3):
     controller = EEController(twin, rg6_ik)
     monitor = GraspMonitor(twin, "big_block")
     above = twin.object_pose("big_block").pos + np.array([0.0, 0.0, 0.15])
-    controller.run(above, 0.0, 1.5, monitor.update)
+    controller.run(Action(above, 0.0), 1.5, monitor.update)
     return twin, controller, monitor, above, rng
 
 
@@ -141,7 +142,7 @@ def test_command_chattering_around_half_is_no_attempt(rg6, rg6_ik) -> None:
     with twin:
         closures = []
         for i in range(40):
-            controller.run(above, 0.55 if i % 2 == 0 else 0.45, 0.05,
+            controller.run(Action(above, 0.55 if i % 2 == 0 else 0.45), 0.05,
                            lambda g: (monitor.update(g), closures.append(twin.gripper_closure())))
         monitor.close()
         assert max(closures) > 0.5, "the chatter must really move the fingers past half"
@@ -154,9 +155,9 @@ def test_pre_shaping_is_no_attempt(rg6, rg6_ik, command) -> None:
     """Partly closing to a pre-grasp opening and opening again is not a grasp attempt."""
     twin, controller, monitor, above, _ = _above_block(rg6, rg6_ik)
     with twin:
-        controller.run(above, command, 1.0, monitor.update)
+        controller.run(Action(above, command), 1.0, monitor.update)
         assert twin.gripper_closure() == pytest.approx(command, abs=0.02)
-        controller.run(above, 0.0, 0.5, monitor.update)
+        controller.run(Action(above, 0.0), 0.5, monitor.update)
         monitor.close()
     assert monitor.attempts == 0
 
@@ -164,10 +165,10 @@ def test_pre_shaping_is_no_attempt(rg6, rg6_ik, command) -> None:
 def test_closing_on_air_is_one_failed_attempt(rg6, rg6_ik) -> None:
     twin, controller, monitor, above, _ = _above_block(rg6, rg6_ik)
     with twin:
-        controller.run(above, 1.0, 0.8, monitor.update)
+        controller.run(Action(above, 1.0), 0.8, monitor.update)
         assert twin.gripper_closure() > 0.95
         assert monitor.attempts == 1, "the attempt starts once the fingers have closed"
-        controller.run(above, 0.0, 0.8, monitor.update)
+        controller.run(Action(above, 0.0), 0.8, monitor.update)
         monitor.close()
     assert (monitor.attempts, monitor.successes) == (1, 0)
 
@@ -176,9 +177,9 @@ def test_two_closures_on_air_count_two_attempts(rg6, rg6_ik) -> None:
     twin, controller, monitor, above, _ = _above_block(rg6, rg6_ik)
     with twin:
         for _ in range(2):
-            controller.run(above, 1.0, 0.6, monitor.update)
-            controller.run(above, 0.0, 0.6, monitor.update)
-        controller.run(above, 0.0, 0.5, monitor.update)
+            controller.run(Action(above, 1.0), 0.6, monitor.update)
+            controller.run(Action(above, 0.0), 0.6, monitor.update)
+        controller.run(Action(above, 0.0), 0.5, monitor.update)
         monitor.close()
     assert (monitor.attempts, monitor.successes) == (2, 0)
 
@@ -193,8 +194,8 @@ def _grasp_and_lift(rg6, rg6_ik):
     monitor = GraspMonitor(twin, "big_block")
     expert = ScriptedExpert(twin, "big_block", rng, twin.ee_pose().pos)
     while twin.time < 4.0:
-        position, gripper = expert.act(0.1)
-        controller.run(position, gripper, 0.1, monitor.update)
+        action = expert.act(0.1)
+        controller.run(action, 0.1, monitor.update)
     assert float(twin.object_pose("big_block").pos[2]) - z0 >= 0.10
     return twin, controller, monitor, z0
 
@@ -206,11 +207,11 @@ def test_lifted_then_dropped_is_not_a_success(rg6, rg6_ik) -> None:
     with twin:
         hold = twin.gripper_closure()
         closures = []
-        controller.run(twin.ee_pose().pos, hold, 1.0,
+        controller.run(Action(twin.ee_pose().pos, hold), 1.0,
                        lambda g: (monitor.update(g), closures.append(twin.gripper_closure())))
         assert float(twin.object_pose("big_block").pos[2]) - z0 < 0.01, "the block must fall"
         assert min(closures) > hold - 0.03, "the fingers must not have opened"
-        controller.run(twin.ee_pose().pos, 0.0, 0.5, monitor.update)
+        controller.run(Action(twin.ee_pose().pos, 0.0), 0.5, monitor.update)
         monitor.close()
     assert (monitor.attempts, monitor.successes) == (1, 0)
 
@@ -219,7 +220,7 @@ def test_lifted_then_released_stays_a_success(rg6, rg6_ik) -> None:
     """Opening the fingers on purpose loses the contact too, but that is a release."""
     twin, controller, monitor, _ = _grasp_and_lift(rg6, rg6_ik)
     with twin:
-        controller.run(twin.ee_pose().pos, 0.0, 1.0, monitor.update)
+        controller.run(Action(twin.ee_pose().pos, 0.0), 1.0, monitor.update)
         monitor.close()
     assert (monitor.attempts, monitor.successes) == (1, 1)
 
@@ -229,6 +230,6 @@ def test_dropped_at_episode_end_is_not_a_success(rg6, rg6_ik) -> None:
     twin, controller, monitor, _ = _grasp_and_lift(rg6, rg6_ik)
     with twin:
         hold = twin.gripper_closure()
-        controller.run(twin.ee_pose().pos, hold, 0.6, monitor.update)
+        controller.run(Action(twin.ee_pose().pos, hold), 0.6, monitor.update)
         monitor.close()
     assert (monitor.attempts, monitor.successes) == (1, 0)

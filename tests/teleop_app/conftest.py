@@ -37,8 +37,8 @@ def start_app(tmp_path: Path, dashboard: bool = False, **overrides: object) -> T
     return app
 
 
-def train_quick_policy(root: Path) -> Path:
-    """A RoboGrasp policy trained for a few steps on three PickBig expert demos, in `root`
+def train_quick_policy(root: Path, task: str = "pick_big", target: str | None = None) -> Path:
+    """A RoboGrasp policy trained for a few steps on three expert demos of `task`, in `root`
     (it need not be good: the tests using it are about what a policy run looks like)."""
     from dataclasses import replace
 
@@ -46,7 +46,7 @@ def train_quick_policy(root: Path) -> Path:
     from robograsp.policies.config import preset
     from robograsp.policies.train import train_policy
 
-    collect(CollectConfig(task="pick_big", episodes=3, out=root / "episodes", seed=3),
+    collect(CollectConfig(task=task, target=target, episodes=3, out=root / "episodes", seed=3),
             progress=False)
     p = preset("quick", "robograsp")
     train_policy([root / "episodes"], p.policy,

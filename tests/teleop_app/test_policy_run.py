@@ -261,3 +261,49 @@ def test_the_plan_is_drawn_on_the_front_panel_and_reported_while_the_policy_driv
     wait_for(lambda: app.runner.state == "operator", 5.0, "the take-over")
     assert app.runner.intent() is None and app.status()["policy_run"]["plan"] is None
     app.runner.stop()
+
+
+def test_in_a_wrist_yaw_task_the_policy_turns_the_wrist_and_a_top_down_one_is_refused(
+        tmp_path: Path, quick_run: Path) -> None:
+    """PickCup-yaw in the app: a plan's yaw reaches the arm (through the loop process's
+    plan slot), a yaw policy's run records [x, y, z, yaw, gripper] with the yaw it
+    commanded, and a top-down checkpoint is refused with the two layouts named."""
+    from robograsp.actions import TOP_DOWN_YAW, wrist_yaw
+    from teleop_app.control.loop import Plan
+
+    app = start_app(tmp_path / "app", task="pick_cup_yaw", target="grey_mug")
+    try:
+        down = app.robot.spec.tool_down
+
+        def turn() -> float:
+            return wrist_yaw(app.loop.commanded.quat, down)
+
+        assert abs(turn()) < 1e-6  # the app starts top-down
+        yaw_run = train_quick_policy(tmp_path / "yaw", task="pick_cup_yaw", target="grey_mug")
+        app.runner.start(RunConfig(yaw_run, record=True))
+        wait_for(lambda: app.runner.policy_steps >= 15, 60.0, "15 policy steps")
+        assert app.runner.intent() is not None and app.runner.intent().shape[1] == 4
+        path = app.runner.stop()
+
+        # A plan turned 0.5 rad: the commanded target turns to it, within the rate limit.
+        here = _commanded(app)
+        app.loop.set_plan(Plan(here, 0.0, time.monotonic(), 30.0, generation=1, yaw=0.5))
+        wait_for(lambda: abs(turn() - 0.5) < 1e-3, 5.0, "the wrist to turn to the plan's yaw")
+        wait_for(lambda: abs(wrist_yaw(app.robot.read_state().ee_pose.quat, down) - 0.5) < 0.03,
+                 5.0, "the arm to follow")
+        app.loop.set_plan(None)
+
+        app.runner.start(RunConfig(quick_run))
+        wait_for(lambda: app.runner.state == "error", 60.0, "the top-down policy's refusal")
+        assert "action layout ['x', 'y', 'z', 'gripper']" in (app.runner.error or "")
+        assert str(list(TOP_DOWN_YAW)) in (app.runner.error or "")
+    finally:
+        app.stop()
+    assert path is not None and check_episode(path) == []
+    with open_episode(path) as ep:
+        assert tuple(ep.meta.action_layout) == TOP_DOWN_YAW
+        action = ep.array(schema.ACTION)
+        measured = [wrist_yaw(q, down) for q in ep.array(schema.EE_POSE)[:, 3:]]
+    # The policy's yaw is commanded: an undertrained policy turns the wrist this way and
+    # that, and the arm follows (were the yaw dropped, both would stay at 0).
+    assert np.ptp(action[:, 3]) > 0.02 and np.ptp(measured) > 0.01

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from robograsp.data.check import check_dataset
+from robograsp.tasks.registry import get_task
 from teleop_app.app import TeleopApp
 from tests.teleop_app.conftest import run_async, start_app
 
@@ -259,3 +260,116 @@ def test_thumbstick_click_calibrates_the_heading(app: TeleopApp) -> None:
                 moved = np.subtract(s1["ee_pos"], s0["ee_pos"])
                 np.testing.assert_allclose(moved, [0.10, 0.0, 0.0], atol=0.012)
     run_async(scenario())
+
+
+def test_rolling_the_controller_turns_the_wrist_and_the_episode_records_the_yaw(
+        tmp_path: Path) -> None:
+    """PickCup-yaw in the app: a headset records an episode while rolling its controller
+    40 deg clockwise (seen from behind) with the grip held; the twin's wrist turns 40 deg
+    clockwise seen from above, and the saved episode's actions carry that yaw."""
+    from robograsp.actions import TOP_DOWN_YAW, wrist_yaw
+    from robograsp.data import schema
+    from robograsp.data.reader import EpisodeReader
+
+    roll = np.radians(40.0)
+    app = start_app(tmp_path, task="pick_cup_yaw", target="grey_mug")
+    down = app.robot.spec.tool_down
+    measured: list[float] = []
+
+    def frame(seq: int, angle: float, squeeze: float = 0.0, a: float = 0.0) -> str:
+        q = [0.0, 0.0, -float(np.sin(angle / 2)), float(np.cos(angle / 2))]  # about XR -z
+        return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": seq / RATE,
+                           "head": {"p": [0.0, 1.6, 0.0], "q": [0, 0, 0, 1]},
+                           "controllers": {"right": {"p": [0.0, 1.2, -0.3], "q": q,
+                                                     "buttons": [0, squeeze, 0, 0, a, 0],
+                                                     "axes": [0, 0, 0, 0]}}})
+
+    async def scenario() -> None:
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(f"{_base(app)}/ws") as ws:
+                seq = 0
+
+                async def send(n: int, angle: float | None = None, end: float | None = None,
+                               **kw: float) -> None:
+                    nonlocal seq
+                    for k in range(n):
+                        at = angle if end is None else angle + (end - angle) * (k + 1) / n
+                        await ws.send_str(frame(seq, at, **kw))
+                        seq += 1
+                        await asyncio.sleep(1.0 / RATE)
+                await send(20, 0.0)
+                await send(5, 0.0, a=1.0)  # A: start recording
+                await send(20, 0.0, squeeze=1.0)
+                await send(int(1.0 * RATE), 0.0, roll, squeeze=1.0)
+                await send(int(0.8 * RATE), roll, squeeze=1.0)
+                assert (await _status(session, _base(app)))["recording"]
+                measured.append(wrist_yaw(app.robot.read_state().ee_pose.quat, down))
+                await send(5, roll, squeeze=1.0, a=1.0)  # A: stop and save (then the
+                #                                          scene resets: the arm goes home)
+                await send(30, roll)
+                assert (await _status(session, _base(app)))["episodes_saved"] == 1
+    try:
+        run_async(scenario())
+    finally:
+        app.stop()
+    assert measured[0] == pytest.approx(-roll, abs=0.03)
+    report = check_dataset(app.cfg.out)
+    assert report.ok and len(report.good) == 1
+    with EpisodeReader(report.good[0]) as ep:
+        assert tuple(ep.meta.action_layout) == TOP_DOWN_YAW
+        action = ep.array(schema.ACTION)
+        assert action.shape[1] == 5
+        assert abs(action[0, 3]) < 0.05 and action[-1, 3] == pytest.approx(-roll, abs=0.01)
+        assert np.all(np.diff(action[:, 3]) <= 1e-6)  # it turned one way only
+        tool = ep.array(schema.EE_POSE)[-1, 3:]
+        assert wrist_yaw(tool, down) == pytest.approx(-roll, abs=0.05)
+
+
+@pytest.mark.parametrize("task,switch_to", [("pick_big", "pick_cup_yaw"),
+                                            ("pick_cup_yaw", "pick_big")])
+def test_keyboard_z_and_c_turn_the_wrist_only_in_a_wrist_yaw_task(
+        tmp_path: Path, task: str, switch_to: str) -> None:
+    """Keyboard page: Z turns the wrist 5 deg left a press, C right; in a top-down task the
+    keys turn nothing and the status line says why. The dashboard's task switch (a scene
+    reset to another task) changes which applies, and a wrist turned in a yaw task is
+    top-down again in the next."""
+    from robograsp.actions import wrist_yaw
+    from teleop_app.teleop.keyboard import TURN_STEP
+
+    app = start_app(tmp_path, task=task)
+    down = app.robot.spec.tool_down
+
+    def arm_yaw() -> float:
+        return wrist_yaw(app.robot.read_state().ee_pose.quat, down)
+
+    async def keys(ws: aiohttp.ClientWebSocketResponse, pressed: str, turns: bool) -> None:
+        goal = arm_yaw() + TURN_STEP * (pressed.count("z") - pressed.count("c"))
+        for key in pressed:
+            await ws.send_str(json.dumps({"v": 1, "type": "key", "key": key}))
+            await asyncio.sleep(0.05)
+        for _ in range(100):  # settle: up to 2 s
+            await asyncio.sleep(0.02)
+            if not turns or abs(arm_yaw() - goal) < 0.01:
+                break
+        await asyncio.sleep(0.3)
+
+    async def scenario() -> None:
+        async with aiohttp.ClientSession() as session, \
+                session.ws_connect(f"{_base(app)}/ws?client=keyboard") as ws:
+            await keys(ws, "zzzc", task == "pick_cup_yaw")
+            assert arm_yaw() == pytest.approx(2 * TURN_STEP if task == "pick_cup_yaw"
+                                              else 0.0, abs=0.01)
+            app.session.reset_scene(switch_to, get_task(switch_to).target_names[0])
+            await asyncio.sleep(0.3)
+            assert abs(arm_yaw()) < 0.01  # home: top-down
+            await keys(ws, "zzzc", switch_to == "pick_cup_yaw")
+            status = await _status(session, _base(app))
+            if switch_to == "pick_big":
+                assert "holds the wrist top-down" in status["message"]
+    try:
+        run_async(scenario())
+        turned = arm_yaw()
+    finally:
+        app.stop()
+    expected = 2 * TURN_STEP if switch_to == "pick_cup_yaw" else 0.0
+    assert turned == pytest.approx(expected, abs=0.01)
