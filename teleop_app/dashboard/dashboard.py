@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import viser
 
+from robograsp.actions import wrist_yaw
 from robograsp.errors import RoboGraspError
 from robograsp.tasks.registry import TASKS
 from teleop_app.dashboard.control_panel import ControlPanel
@@ -136,6 +137,12 @@ class Dashboard:
             self.gripper.on_update(gated(
                 lambda: loop.set_gripper(self.gripper.value),
                 lambda: self._revert(self.gripper, round(float(loop.gripper), 2))))
+            # Wrist-yaw tasks only (pick_cup_yaw): turns the wrist to the set angle, as the
+            # headset's roll and the keyboard's Z / C do; disabled in top-down tasks.
+            self.wrist = gui.add_slider("Wrist yaw (deg)", min=-90.0, max=90.0, step=1.0,
+                                        initial_value=0.0, disabled=not loop.wrist_yaw)
+            self.wrist.on_update(gated(self._on_wrist,
+                                       lambda: self._revert(self.wrist, self._wrist_deg())))
             calibrate = gui.add_button("Calibrate headset (face forward)")
             calibrate.on_click(gated(lambda: self._note(
                 "headset calibrated" if loop.calibrate_from_head()
@@ -172,6 +179,20 @@ class Dashboard:
         self.jobs_panel = JobsPanel(self.server, p.jobs, p.out, twin.task.name)
         self.policy_panel = PolicyPanel(self.server, p.runner, p.jobs, p.out, session.notify,
                                         gated)
+
+    def _wrist_deg(self) -> float:
+        """The commanded wrist yaw [deg], to the slider's step."""
+        loop = self.parts.loop
+        return float(round(np.degrees(wrist_yaw(loop.commanded.quat,
+                                                self.parts.robot.spec.tool_down))))
+
+    def _on_wrist(self) -> None:
+        loop = self.parts.loop
+        if not loop.wrist_yaw:
+            self._note(f"{self.parts.robot.twin.task.name} holds the wrist top-down")
+            self._revert(self.wrist, 0.0)
+            return
+        loop.turn(np.radians(float(self.wrist.value)) - np.radians(self._wrist_deg()))
 
     def _on_gizmo(self, event: viser.TransformControlsEvent) -> None:
         # While dragging, the gizmo is the operator's; otherwise it follows the target
@@ -323,6 +344,11 @@ class Dashboard:
             + (f"**Detector** {s['detector_hz']:.1f} Hz" if s["detector_hz"] is not None
                else "**Boxes** ground truth (no --detector)")
             + _nodes_markdown(s["arm_connected"], s["nodes"]))
+        self.wrist.disabled = not self.parts.loop.wrist_yaw
+        if s["source"] != "gizmo" and abs(self.wrist.value - self._wrist_deg()) >= 1:
+            # The headset, a policy or a scene reset turned the wrist: the slider follows
+            # (a dashboard or keyboard turn in progress drives as "gizmo": left alone).
+            self._revert(self.wrist, self._wrist_deg())
         self.start_btn.disabled = s["recording"]
         for button in (self.stop_btn, self.discard_btn):
             button.disabled = not s["recording"]

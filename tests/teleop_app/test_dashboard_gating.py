@@ -59,3 +59,42 @@ def test_a_watcher_tab_cannot_move_the_gripper_or_change_the_task(
     app.seat.take("dashboard-2")
     _user_sets(dash.task_dd, "pick_cup", client_id=2)  # now tab 2 is the operator
     assert app.robot.twin.task.name == "pick_cup"
+
+
+def test_the_wrist_slider_turns_the_wrist_in_a_wrist_yaw_task_only(tmp_path: Path) -> None:
+    """The dashboard's Wrist yaw slider: the operator's change turns the arm's wrist in
+    pick_cup_yaw; a watcher's is put back; in a top-down task the slider is disabled."""
+    import numpy as np
+
+    from robograsp.actions import wrist_yaw
+
+    app = TeleopApp(AppConfig(task="pick_cup_yaw", xr_http=True, port=free_port(),
+                              xr_port=free_port(), out=tmp_path / "rec",
+                              cert_dir=tmp_path / "certs"))
+    app.start()
+    try:
+        dash, down = app.dashboard, app.robot.spec.tool_down
+
+        def arm_deg() -> float:
+            return float(np.degrees(wrist_yaw(app.robot.read_state().ee_pose.quat, down)))
+
+        app.seat.connect(Client("dashboard-1", "dashboard 1"))
+        app.seat.connect(Client("dashboard-2", "dashboard 2"))
+        app.seat.take("dashboard-1")
+        assert not dash.wrist.disabled
+        _user_sets(dash.wrist, 35.0, client_id=2)  # the watcher: put back, nothing turns
+        time.sleep(0.3)
+        assert dash.wrist.value == 0.0 and abs(arm_deg()) < 0.5
+        _user_sets(dash.wrist, -30.0, client_id=1)  # the operator: the wrist turns to it
+        deadline = time.monotonic() + 3.0
+        while abs(arm_deg() + 30.0) > 1.0 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert arm_deg() == pytest.approx(-30.0, abs=1.0)
+        app.session.reset_scene("pick_big", "big_block")  # a top-down task: home, disabled
+        deadline = time.monotonic() + 2.0
+        while not dash.wrist.disabled and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert dash.wrist.disabled and abs(arm_deg()) < 0.5
+        assert dash.wrist.value == 0.0  # follows the arm back to top-down
+    finally:
+        app.stop()
