@@ -73,16 +73,23 @@ def test_resume_continues_exactly(pick_big_episodes: Path, tmp_path: Path) -> No
     assert (tmp_path / "straight" / "checkpoints" / "step_0000006.pt").exists()
 
 
-@pytest.mark.slow
-def test_overfitting_two_demos_reproduces_their_actions(two_episodes: Path,
-                                                        tmp_path: Path) -> None:
-    """A policy trained on two demonstrations (block left / block right) must reach a low
-    loss and, fed the recorded observations, command what the expert commanded: it reads
-    the images (the two episodes start from the same pose) and the gripper timing."""
+@pytest.fixture(scope="module")
+def two_demo_run(two_episodes: Path, tmp_path_factory: pytest.TempPathFactory):
+    """A RoboGrasp policy trained once on two demonstrations (block left / block right)."""
     cfg, tcfg = _quick(steps=600, batch_size=32, lr=3e-3, log_every=50,
                        checkpoint_every=600)
     cfg = replace(cfg, box_dropout=0.0)
-    result = train_policy([two_episodes], cfg, tcfg, tmp_path / "run", progress=False)
+    return cfg, train_policy([two_episodes], cfg, tcfg,
+                             tmp_path_factory.mktemp("two_demo") / "run", progress=False)
+
+
+@pytest.mark.slow
+def test_overfitting_two_demos_reproduces_their_actions(two_episodes: Path,
+                                                        two_demo_run) -> None:
+    """A policy trained on two demonstrations (block left / block right) must reach a low
+    loss and, fed the recorded observations, command what the expert commanded: it reads
+    the images (the two episodes start from the same pose) and the gripper timing."""
+    cfg, result = two_demo_run
     losses = [m["loss"] for m in read_metrics(result.run_dir)]
     assert losses[-1] < 0.1 * losses[0], losses
     policy = Policy.load(result.checkpoint)
@@ -104,6 +111,57 @@ def test_overfitting_two_demos_reproduces_their_actions(two_episodes: Path,
     assert np.median(pos_err) < 0.03, np.median(pos_err)
     assert np.mean(grip_ok) > 0.85
     assert np.mean(side_ok) > 0.95
+
+
+class RandomPolicy:
+    """Uniform random actions in the safety workspace, with a random gripper: the floor a
+    trained policy must clear (behind the Policy interface run_rollout uses)."""
+
+    def __init__(self, like: Policy) -> None:
+        self.config, self.fps, self.action_layout = like.config, like.fps, like.action_layout
+        self.kind, self.n = "random", like.n_action_steps
+
+    def reset(self, seed: int | None = None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def observe(self, obs: PolicyObservation) -> None:
+        pass
+
+    def act(self, obs: PolicyObservation) -> np.ndarray:
+        lo, hi = [0.35, -0.25, 0.02, 0.0], [0.65, 0.25, 0.30, 1.0]
+        return self.rng.uniform(lo, hi, size=(self.n, 4))
+
+
+@pytest.mark.slow
+def test_the_trained_policy_lifts_the_block_on_fresh_placements_and_random_does_not(
+        two_demo_run) -> None:
+    """The evaluation path scores a real policy: the two-demo policy, run closed loop by
+    run_rollout (what `robograsp eval` runs) on 6 scenes it never saw (its two layouts with
+    the evaluation stream's jitter), lifts the big block in at least 4; a random policy on
+    the same scenes lifts it in none."""
+    from robograsp.control.ik import IKController
+    from robograsp.evaluation.rollout import run_rollout
+    from robograsp.sim.robot_spec import load_robot_spec
+    from robograsp.sim.twin import Twin
+    from robograsp.tasks.registry import get_task
+    from robograsp.tasks.seeding import draw_scene
+
+    _, result = two_demo_run
+    trained = Policy.load(result.checkpoint)
+    robot, task = load_robot_spec("rg6"), get_task("pick_big")
+    ik = IKController(robot)
+    scores = {}
+    for name, policy in (("trained", trained), ("random", RandomPolicy(trained))):
+        wins = 0
+        for i in (0, 1, 8, 9, 16, 17):  # layouts 0 and 1, the demos' (eval stream: new jitter)
+            scene = draw_scene(task, "eval", 1000, i, "big_block")
+            assert scene.placement.index in (0, 1)
+            with Twin(robot, task, scene.target, scene.placement) as twin:
+                out = run_rollout(policy, twin, ik, fps=trained.fps,  # type: ignore[arg-type]
+                                  max_seconds=8.0, seed=i)
+            wins += int(out.success)
+        scores[name] = wins
+    assert scores["trained"] >= 4 and scores["random"] == 0, scores
 
 
 def test_overfitting_two_turned_mugs_reproduces_the_wrist_yaw(turned_mug_episodes: Path,
