@@ -193,6 +193,8 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
         record = {"index": i, "target": name, "placement": placement.index,
                   "split": placement.split,
                   "positions": {k: list(v) for k, v in placement.positions.items()}}
+        if placement.yaws:  # turned objects (pick_cup_yaw): their headings [rad]
+            record["yaws"] = {k: round(v, 5) for k, v in placement.yaws.items()}
         try:
             with Twin(robot, task, name, placement, cfg.scene) as twin:
                 out: RolloutResult = run_rollout(
