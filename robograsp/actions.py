@@ -29,7 +29,7 @@ from robograsp.geometry import FloatArray, quat_mul, quat_to_mat, yaw_quat
 TOP_DOWN = ("x", "y", "z", "gripper")
 TOP_DOWN_YAW = ("x", "y", "z", "yaw", "gripper")
 LAYOUTS: dict[str, tuple[str, ...]] = {"top_down": TOP_DOWN, "top_down_yaw": TOP_DOWN_YAW}
-ACTION_LAYOUT = TOP_DOWN  # the default: the paper's tasks, and what teleop records
+ACTION_LAYOUT = TOP_DOWN  # the default layout: the paper's tasks (TaskSpec.action_layout)
 
 
 GRIPPER_MODES = ("latch", "raw")
