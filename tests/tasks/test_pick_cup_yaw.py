@@ -28,15 +28,15 @@ MUGS = ("grey_mug", "green_mug")
 
 
 def _scenes(target: str, n: int, seed: int = 0):
-    """The first n demo scenes of `target`: (placement, the expert's generator)."""
-    return [demo_scene(TASK, target, seed, i)[1:] for i in range(n)]
+    """The placements of the first n demo scenes of `target`."""
+    return [demo_scene(TASK, target, seed, i)[1] for i in range(n)]
 
 
 def test_the_mugs_stand_at_the_drawn_heading_and_their_grasp_box_turns_with_them() -> None:
     robot = load_robot_spec("rg6")
     plain = get_task("pick_cup")
     headings, boxes = [], []
-    for placement, _ in _scenes("grey_mug", 6):
+    for placement in _scenes("grey_mug", 6):
         yaw = placement.yaw("grey_mug")
         assert -np.pi / 2 <= yaw <= np.pi / 2
         with Twin(robot, TASK, "grey_mug", placement) as twin:
@@ -49,7 +49,7 @@ def test_the_mugs_stand_at_the_drawn_heading_and_their_grasp_box_turns_with_them
     assert np.ptp([b[1] for b in boxes]) > 0.05 and np.ptp([b[2] for b in boxes]) > 0.02
     # The cylinder cups are not turned, and the original task's draws are untouched by the
     # variant (the headings are drawn last).
-    for placement, _ in _scenes("red_paper_cup", 3):
+    for placement in _scenes("red_paper_cup", 3):
         assert placement.yaws == {}
     rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
     assert plain.placement("grey_mug", 2, rng_a).positions == \
@@ -73,7 +73,7 @@ def test_a_top_down_grasp_fails_a_mug_turned_away() -> None:
     top-down fails every one, and the expert turning its wrist lifts every one."""
     robot = load_robot_spec("rg6")
     ik = IKController(robot)
-    turned = [p for p, _ in _scenes("grey_mug", 16) if abs(p.yaw("grey_mug")) > 0.9][:4]
+    turned = [p for p in _scenes("grey_mug", 16) if abs(p.yaw("grey_mug")) > 0.9][:4]
     assert len(turned) == 4
     for k, placement in enumerate(turned):
         outcomes = []
