@@ -25,7 +25,7 @@ CSV_COLUMNS = ("Task", "Target", "Demos", "Positions", "Grasp strategy", "Model"
                "Box rate", "Train seeds", "Paper TSR", "Paper GSR")
 TASK_LABEL = {"pick_big": "PickBig", "pick_cup": "PickCup", "pick_goods": "PickGoods",
               "pick_big_confusers": "PickBig-confusers",
-              "pick_goods_shuffled": "PickGoods-shuffled"}
+              "pick_goods_shuffled": "PickGoods-shuffled", "pick_cup_yaw": "PickCup-yaw"}
 _COUNTS = ("episodes", "successes", "attempts", "grasp_successes", "wrong_object_lifts")
 
 

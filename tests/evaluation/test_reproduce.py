@@ -14,6 +14,7 @@ import pytest
 
 from robograsp.evaluation.reproduce_plan import (PRESETS, TASKS, demos_for, eval_episodes_for,
                                                  uses_detector)
+from robograsp.evaluation.reproduce_report import TASK_LABEL
 from robograsp.tasks.registry import get_task
 
 REPO = Path(__file__).resolve().parents[2]
@@ -109,3 +110,9 @@ def test_quick_reproduction_end_to_end_and_resume(tmp_path: Path) -> None:
     for name, text in records.items():
         if name != "eval__pick_big__dp__seed0__held-out.json":
             assert (out / "stages" / name).read_text() == text
+
+
+def test_every_task_reproduce_runs_has_a_row_label_in_the_report() -> None:
+    """The report names each task's rows; a task without a label would end a whole
+    reproduction in a KeyError after its last evaluation."""
+    assert set(TASKS) <= set(TASK_LABEL), sorted(set(TASKS) - set(TASK_LABEL))
