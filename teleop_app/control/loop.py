@@ -386,7 +386,8 @@ class ControlLoop:
             elif (plan is not None and plan.pos is not None
                   and plan.generation != self._taken_over):
                 # Like the gizmo, a plan: fed on the way so only glitches count as jumps.
-                yaw = plan.yaw if self.wrist_yaw else 0.0
+                # A learnt yaw is untrusted like a learnt position: held to the actions' range.
+                yaw = float(np.clip(plan.yaw, -YAW_LIMIT, YAW_LIMIT)) if self.wrist_yaw else 0.0
                 desired = self._gizmo_step_towards(
                     Pose.make(plan.pos, tool_orientation(self._down, yaw)))
                 gripper, source = plan.gripper, "policy"

@@ -291,6 +291,11 @@ def test_in_a_wrist_yaw_task_the_policy_turns_the_wrist_and_a_top_down_one_is_re
         wait_for(lambda: abs(turn() - 0.5) < 1e-3, 5.0, "the wrist to turn to the plan's yaw")
         wait_for(lambda: abs(wrist_yaw(app.robot.read_state().ee_pose.quat, down) - 0.5) < 0.03,
                  5.0, "the arm to follow")
+        # A plan beyond the actions' range is held at +-90 deg.
+        app.loop.set_plan(Plan(here, 0.0, time.monotonic(), 30.0, generation=2, yaw=3.0))
+        wait_for(lambda: abs(turn() - np.pi / 2) < 1e-3, 5.0, "the wrist to stop at 90 deg")
+        time.sleep(0.2)
+        assert abs(turn() - np.pi / 2) < 1e-3
         app.loop.set_plan(None)
 
         app.runner.start(RunConfig(quick_run))
