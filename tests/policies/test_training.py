@@ -73,6 +73,20 @@ def test_resume_continues_exactly(pick_big_episodes: Path, tmp_path: Path) -> No
     assert (tmp_path / "straight" / "checkpoints" / "step_0000006.pt").exists()
 
 
+def _replay(policy: Policy, folder: Path):
+    """Each recorded step of the episodes in `folder` fed to `policy` (reset per episode):
+    yields (the chunk it plans, the action the expert recorded at that step)."""
+    for path in find_episodes([folder]):
+        with EpisodeReader(path) as ep:
+            ee, grip = ep.array(schema.EE_POSE), ep.array(schema.GRIPPER)
+            box, action = ep.array(schema.GRASP_BOX), ep.array(schema.ACTION)
+            policy.reset()
+            for t in range(len(ep)):
+                yield policy.act(PolicyObservation(
+                    {c: ep.image(c, t) for c in ep.camera_names}, ee[t], float(grip[t, 0]),
+                    box[t])), action[t]
+
+
 @pytest.fixture(scope="module")
 def two_demo_run(two_episodes: Path, tmp_path_factory: pytest.TempPathFactory):
     """A RoboGrasp policy trained once on two demonstrations (block left / block right)."""
@@ -94,20 +108,12 @@ def test_overfitting_two_demos_reproduces_their_actions(two_episodes: Path,
     assert losses[-1] < 0.1 * losses[0], losses
     policy = Policy.load(result.checkpoint)
     pos_err, grip_ok, side_ok = [], [], []
-    for path in find_episodes([two_episodes]):
-        with EpisodeReader(path) as ep:
-            ee, grip = ep.array(schema.EE_POSE), ep.array(schema.GRIPPER)
-            box, action = ep.array(schema.GRASP_BOX), ep.array(schema.ACTION)
-            policy.reset()
-            for t in range(len(ep)):
-                chunk = policy.act(PolicyObservation(
-                    {c: ep.image(c, t) for c in ep.camera_names}, ee[t], float(grip[t, 0]),
-                    box[t]))
-                assert chunk.shape == (cfg.n_action_steps, 4)
-                pos_err.append(np.linalg.norm(chunk[0, :3] - action[t, :3]))
-                grip_ok.append((chunk[0, 3] > 0.5) == (action[t, 3] > 0.5))
-                if abs(action[t, 1]) > 0.05:
-                    side_ok.append(np.sign(chunk[0, 1]) == np.sign(action[t, 1]))
+    for chunk, action in _replay(policy, two_episodes):
+        assert chunk.shape == (cfg.n_action_steps, 4)
+        pos_err.append(np.linalg.norm(chunk[0, :3] - action[:3]))
+        grip_ok.append((chunk[0, 3] > 0.5) == (action[3] > 0.5))
+        if abs(action[1]) > 0.05:
+            side_ok.append(np.sign(chunk[0, 1]) == np.sign(action[1]))
     assert np.median(pos_err) < 0.03, np.median(pos_err)
     assert np.mean(grip_ok) > 0.85
     assert np.mean(side_ok) > 0.95
@@ -176,19 +182,11 @@ def test_overfitting_two_turned_mugs_reproduces_the_wrist_yaw(turned_mug_episode
     policy = Policy.load(result.checkpoint)
     assert policy.action_layout == ["x", "y", "z", "yaw", "gripper"]
     yaw_err, side_ok = [], []
-    for path in find_episodes([turned_mug_episodes]):
-        with EpisodeReader(path) as ep:
-            ee, grip = ep.array(schema.EE_POSE), ep.array(schema.GRIPPER)
-            box, action = ep.array(schema.GRASP_BOX), ep.array(schema.ACTION)
-            policy.reset()
-            for t in range(len(ep)):
-                chunk = policy.act(PolicyObservation(
-                    {c: ep.image(c, t) for c in ep.camera_names}, ee[t], float(grip[t, 0]),
-                    box[t]))
-                assert chunk.shape == (cfg.n_action_steps, 5)
-                yaw_err.append(abs(chunk[0, 3] - action[t, 3]))
-                if abs(action[t, 3]) > 0.3:
-                    side_ok.append(np.sign(chunk[0, 3]) == np.sign(action[t, 3]))
+    for chunk, action in _replay(policy, turned_mug_episodes):
+        assert chunk.shape == (cfg.n_action_steps, 5)
+        yaw_err.append(abs(chunk[0, 3] - action[3]))
+        if abs(action[3]) > 0.3:
+            side_ok.append(np.sign(chunk[0, 3]) == np.sign(action[3]))
     assert len(side_ok) > 40
     assert np.mean(side_ok) > 0.95, np.mean(side_ok)
     assert np.median(yaw_err) < 0.15, np.median(yaw_err)
