@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml Makefile
 	# so remove the GUI build and reinstall the headless files last.
 	$(PY) -m pip uninstall -y -q opencv-python || true
 	$(PY) -m pip install -q --force-reinstall --no-deps opencv-python-headless
-	$(PY) -c "import cv2, mujoco, mink, h5py, torch, viser, zenoh, pyrealsense2, ultralytics, aiohttp, av, pyarrow"
+	$(PY) -c "import cv2, mujoco, mink, h5py, torch, viser, zenoh, pyrealsense2, ultralytics, aiohttp, av, pyarrow, xdist"
 	touch $(STAMP)
 
 # The WebXR emulator (IWER) for the headset-page browser tests; skipped without npm.
@@ -36,8 +36,13 @@ $(NODE_STAMP): tests/browser/package.json tests/browser/package-lock.json
 sim: install
 	$(VENV)/bin/teleop-app --sim
 
+# Two workers: most tests wait on a browser, a server or a child process, so two share the
+# 2 cores of a lab machine well (about 15 instead of 21 minutes). A test file runs whole on
+# one worker, so a module's fixtures are built once. `make test TEST_WORKERS=0` runs serially.
+TEST_WORKERS ?= 2
+
 test: install
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 bench: install
 	$(PY) -m benchmarks.run

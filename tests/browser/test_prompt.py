@@ -59,26 +59,38 @@ def test_drag_and_click_set_the_prompt(goods_app: Any, browser: Any, tmp_path: P
         button.click()
         client = _wait(lambda: next(iter(app.dashboard.server.get_clients().values()), None),
                        5, "the page's viser client")
-        _wait(lambda: view.active and abs(np.dot(client.camera.look_at - plane.center,
-                                                 plane.normal)) < 1e-3
-              and np.dot(client.camera.position - plane.center, plane.normal) < -0.1, 10,
-              "the camera to face the feed")
-        page.wait_for_timeout(800)  # the feed image arrives and the camera settles
-        cam = ViewCamera(np.asarray(client.camera.position), np.asarray(client.camera.wxyz),
-                         float(client.camera.fov), float(client.camera.aspect))
         canvas = page.locator("canvas").first.bounding_box()
 
         def on_screen(u: float, v: float) -> tuple[float, float]:
             sx, sy = cam.project(plane.world(u, v))
             return canvas["x"] + sx * canvas["width"], canvas["y"] + sy * canvas["height"]
 
-        # Drag a box from pixel (40, 30) to (170, 150).
-        page.mouse.move(*on_screen(40, 30))
-        page.mouse.down()
-        for f in np.linspace(0, 1, 8):
-            page.mouse.move(*on_screen(40 + 130 * f, 30 + 120 * f))
-        page.mouse.up()
-        prompt: PromptBox = _wait(lambda: app.prompt, 5, "a prompt from the drag")
+        # Drag a box from pixel (40, 30) to (170, 150). On a loaded machine the page can
+        # take the first drag before it has switched the canvas from orbiting to
+        # rect-select (the drag then turns the view instead): aim again and drag again,
+        # at most three times, as an operator would.
+        prompt: PromptBox | None = None
+        for _ in range(3):
+            view.aim(client)
+            _wait(lambda: view.active and abs(np.dot(client.camera.look_at - plane.center,
+                                                     plane.normal)) < 1e-3
+                  and np.dot(client.camera.position - plane.center, plane.normal) < -0.1, 10,
+                  "the camera to face the feed")
+            page.wait_for_timeout(800)  # the feed image arrives and the camera settles
+            cam = ViewCamera(np.asarray(client.camera.position),
+                             np.asarray(client.camera.wxyz), float(client.camera.fov),
+                             float(client.camera.aspect))
+            page.mouse.move(*on_screen(40, 30))
+            page.mouse.down()
+            for f in np.linspace(0, 1, 8):
+                page.mouse.move(*on_screen(40 + 130 * f, 30 + 120 * f))
+            page.mouse.up()
+            deadline = time.monotonic() + 5
+            while (prompt := app.prompt) is None and time.monotonic() < deadline:
+                time.sleep(0.05)
+            if prompt is not None:
+                break
+        assert prompt is not None, "three drags on the feed set no prompt"
         assert prompt.source == "drawn"
         assert np.allclose((prompt.x0, prompt.y0, prompt.x1, prompt.y1), (40, 30, 170, 150),
                            atol=2.0), prompt

@@ -16,6 +16,7 @@ import yaml
 from robograsp.collect import CollectConfig, collect
 from robograsp.data import schema
 from robograsp.data.check import check_dataset
+from robograsp.data.reader import EpisodeReader
 from robograsp.detection.detector import GraspDetector
 from robograsp.detection.export import ExportConfig, export_yolo_dataset
 from robograsp.detection.label import label_episodes
@@ -139,3 +140,36 @@ def test_validation_split_is_stratified_by_target() -> None:
         val = stratified_val(groups, 0.2, seed)
         assert len(val) == 2 and 8 not in val and any(groups[i] == "a" for i in val)
     assert stratified_val(["a"], 0.2, 0) == set()
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """IoU of two grasp boxes (class, cx, cy, w, h, confidence), normalised coordinates."""
+    (ax0, ay0), (ax1, ay1) = a[1:3] - a[3:5] / 2, a[1:3] + a[3:5] / 2
+    (bx0, by0), (bx1, by1) = b[1:3] - b[3:5] / 2, b[1:3] + b[3:5] / 2
+    inter = max(0.0, min(ax1, bx1) - max(ax0, bx0)) * max(0.0, min(ay1, by1) - max(ay0, by0))
+    union = a[3] * a[4] + b[3] * b[4] - inter
+    return float(inter / union) if union > 0 else 0.0
+
+
+def test_a_detector_trained_long_enough_finds_the_block_in_episodes_it_never_saw(
+        found_detector: dict[str, object], tmp_path: Path) -> None:
+    """Recall at IoU 0.5 on every 5th frame of 4 expert episodes of another seed (images the
+    detector never saw; the block is in view in every frame), at the app's default
+    confidence 0.25: 36 or 37 of 37 in three trainings of this size when this was written.
+    A detector that finds nothing, or puts its boxes in the wrong place, fails."""
+    assert found_detector["map50"] >= 0.9, found_detector
+    config = found_detector["config"]
+    fresh = collect(CollectConfig(task="pick_big", episodes=4, out=tmp_path, seed=12345),
+                    progress=False)
+    detector = GraspDetector(found_detector["weights"])
+    ious = []
+    for path in fresh.paths:
+        with EpisodeReader(path) as ep:
+            assert ep.meta.seed != config["seed"]
+            truth = ep.array(schema.GRASP_BOX)
+            steps = np.flatnonzero(truth[:, 5] > 0)[::5]
+            found = detector.detect([ep.image("front", int(t)) for t in steps],
+                                    classes=[ep.meta.target])
+        ious += [box_iou(g, f) if f[5] > 0 else 0.0 for g, f in zip(truth[steps], found)]
+    assert len(ious) >= 30
+    assert sum(iou >= 0.5 for iou in ious) >= 0.9 * len(ious), [round(v, 2) for v in ious]
