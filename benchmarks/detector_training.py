@@ -9,7 +9,10 @@ Per task: 50 seeded expert episodes (`robograsp collect --seed 1`), 500 frames e
 (`detector export`: 10 per episode, 80/20 split by episode stratified by target), then
 `detector train --json` with defaults (other arguments are passed on to `detector train`,
 e.g. `--imgsz 416`). Episodes and datasets already in WORK are reused; each task's result
-is printed and written to WORK/result_TASK.json as it finishes.
+is printed and written to WORK/result_TASK.json as it finishes, and, for a run with the
+defaults, merged into benchmarks/results_detector_training.json with the defaults it ran
+with, the date and the commit: the record the README's mAP figures are checked against
+(tests/detection/test_documented_map.py).
 """
 
 from __future__ import annotations
@@ -22,7 +25,33 @@ import sys
 from pathlib import Path
 
 TASKS = ("pick_big", "pick_cup", "pick_goods")
-PLOT = Path(__file__).resolve().parents[1] / "docs" / "images" / "detector_training.png"
+ROOT = Path(__file__).resolve().parents[1]
+PLOT = ROOT / "docs" / "images" / "detector_training.png"
+RECORD = ROOT / "benchmarks" / "results_detector_training.json"
+
+
+def defaults() -> dict[str, object]:
+    """`detector train`'s defaults, as the record keeps them (the data path excluded)."""
+    from dataclasses import fields
+
+    from robograsp.detection.train import DetectorTrainConfig
+
+    return {f.name: f.default for f in fields(DetectorTrainConfig)
+            if f.name not in ("data", "out", "weights")}
+
+
+def record(task: str, result: dict[str, object], episodes: int, frames: int) -> None:
+    import datetime
+
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                            capture_output=True, text=True).stdout.strip()
+    runs = json.loads(RECORD.read_text()) if RECORD.is_file() else {}
+    runs[task] = {"map50": result["map50"], "map50_95": result["map50_95"],
+                  "seconds": result["seconds"], "episodes": episodes, "frames": frames,
+                  "defaults": defaults(), "commit": commit,
+                  "finished": datetime.datetime.now(datetime.timezone.utc)
+                  .strftime("%Y-%m-%d %H:%M UTC")}
+    RECORD.write_text(json.dumps(runs, indent=1, sort_keys=True) + "\n")
 
 
 def _cli(*args: str) -> str:
@@ -45,6 +74,8 @@ def run(work: Path, tasks: tuple[str, ...] = TASKS, episodes: int = 50, frames: 
         results[task] = json.loads(_cli("detector", "train", "--data", str(data), "--out",
                                         str(out), *train_args, "--json"))
         (work / f"result_{task}.json").write_text(json.dumps(results[task]) + "\n")
+        if not train_args:
+            record(task, results[task], episodes, frames)
         print(task, json.dumps(results[task]), flush=True)
     return results
 
