@@ -258,8 +258,10 @@ def test_the_cameras_reach_the_headset_panels(teleop_app: Any, headset_video: An
                      what="/api/status to report the headset video")
     print(f"headset video: {s['xr_video_fps']} fps, age p50 {s['xr_video_age_ms_p50']} ms, "
           f"pose stream {s['pose_hz']} Hz")
-    # A floor, not the figure (make bench measures that): frames keep coming, fresh.
-    assert s["xr_video_fps"] >= 5.0 and s["xr_video_age_ms_p50"] < 1000.0, s
+    # A floor, not the figure (make bench measures that): frames keep coming, fresh. The
+    # floor is low because headless Chromium draws in software (SwiftShader): 6.5 fps on a
+    # quiet 2-core machine, 3.5 fps beside a full test run and a detector training.
+    assert s["xr_video_fps"] >= 1.0 and s["xr_video_age_ms_p50"] < 1000.0, s
     assert s["pose_hz"] > 20, f"the pose stream slowed beside the video: {s}"
 
     _left(page, "x-button", 1.0)
@@ -295,15 +297,19 @@ def test_the_status_board_follows_the_app(teleop_app: Any, headset_video: Any) -
     _button(page, "squeeze", 1.0)
     board_has("clutch ENGAGED", 1)
     board_has("you control the robot", 2)
+    # A press is held until the app has seen it: the page reads the buttons once per XR
+    # frame, and on a loaded machine a press and release between two frames is never seen
+    # (an operator's press lasts a tenth of a second or more).
     _button(page, "a-button", 1.0)  # A: start recording
+    app.wait_for(lambda s: s["recording"], timeout=10.0, what="A to start the recording")
     _button(page, "a-button", 0.0)
     board_has("REC", 0)
     app.wait_for(lambda s: s["episode_seconds"] > 0.5, timeout=10.0, what="0.5 s recorded")
     rec = _board(page)[0]
     assert "\u25cf REC" in rec and " s" in rec and "frames" in rec, rec
     _button(page, "a-button", 1.0)  # A again: stop and save
-    _button(page, "a-button", 0.0)
     app.wait_for(lambda s: not s["recording"], timeout=10.0, what="the recording to stop")
+    _button(page, "a-button", 0.0)
     page.wait_for_function("!(window.__xrHud.lines[0] || '').includes('REC')", timeout=10_000)
     assert _board(page)[3].startswith("safety "), _board(page)
     from robograsp.prompt import PromptBox  # the dashboard's Prompt panel sets it so
