@@ -54,7 +54,6 @@ from teleop_app.server.xr_video import XRVideo
 from teleop_app.teleop.keyboard import KEYMAP, KeyPress, PointAt
 from teleop_app.teleop.operator import OperatorSeat
 from teleop_app.teleop.pose_bus import PosePublisher, PoseSubscriber
-from teleop_app.teleop.safety import SafetyConfig
 from teleop_app.teleop.xr_input import XRInput
 from teleop_app.timing import GCPauses
 
@@ -91,7 +90,7 @@ class TeleopApp:
         self.robot.connect()
         self.rig: CameraRig = build_rig(cfg.camera_kind, self.robot, ctx)
         self.xr = XRInput(on_button=self._on_xr_button)
-        self.safety_config = SafetyConfig()
+        self.safety_config = cfg.safety
         loop_config = LoopConfig(rate_hz=cfg.control_hz, realtime_priority=cfg.loop_priority,
                                  pose_ticks=cfg.pose_ticks,
                                  wrist_yaw="yaw" in get_task(cfg.task).action_layout)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from robograsp.bus.protocol import check_name
@@ -13,6 +13,7 @@ from robograsp.tasks.registry import get_task
 from teleop_app.devices import camera_kinds, needs_bus, robot_kinds
 from teleop_app.security import check_token
 from teleop_app.server.certs import DEFAULT_CERT_DIR
+from teleop_app.teleop.safety import SafetyConfig
 
 
 
@@ -57,6 +58,8 @@ class AppConfig:
     loop_priority: int = 10  # SCHED_FIFO priority of the control loop thread (0: normal)
     loop_process: bool = True  # the loop in a process of its own (False: a thread in the app)
     pose_ticks: bool = True  # answer each headset pose at once (False: at the next slot)
+    # The safety filter's limits: workspace box, speeds, jump threshold and the watchdog.
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
     seed: int = 0
     image_width: int = 320
     image_height: int = 240

@@ -84,6 +84,7 @@ def teleop_app(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Runni
     at 30 Hz; "goods": the prompted PickGoods task."""
     from teleop_app.app import TeleopApp
     from teleop_app.config import AppConfig
+    from teleop_app.teleop.safety import SafetyConfig
 
     mode = getattr(request, "param", "loopback")
     lan = {"host": "0.0.0.0", "token": LAN_TOKEN} if mode == "lan-token" else {}
@@ -91,8 +92,13 @@ def teleop_app(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Runni
         lan = {"fps": 30.0}
     task = "pick_goods" if mode == "goods" else "pick_big"  # "goods": the prompted task
     port, xr_port = _two_free_ports()
+    # The emulated headset draws in software: on a loaded 2-core machine its pose stream can
+    # pause for more than the 0.2 s watchdog, which lets go of the clutch mid-test (as it
+    # should). These tests are about what the page does, so the watchdog waits 1 s here;
+    # the 0.2 s watchdog itself is tested on the WebSocket (tests/teleop_app).
     cfg = AppConfig(sim=True, task=task, xr_http=True, port=port, xr_port=xr_port,
-                    out=tmp_path / "rec", cert_dir=tmp_path / "certs", **lan)
+                    out=tmp_path / "rec", cert_dir=tmp_path / "certs",
+                    safety=SafetyConfig(stale_after=1.0), **lan)
     app = TeleopApp(cfg)
     try:
         app.start()
