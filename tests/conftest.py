@@ -132,5 +132,5 @@ def found_detector(request: pytest.FixtureRequest,
             tmp.write_text(json.dumps({**result.to_json(), "config": c}))
             tmp.replace(done)
     out = json.loads(done.read_text())
-    out["weights"] = Path(out["weights"])
+    out["weights"] = cache / "run" / "weights" / "best.pt"  # where this checkout keeps it
     return out

@@ -22,6 +22,7 @@ from robograsp.detection.export import ExportConfig, export_yolo_dataset
 from robograsp.detection.label import label_episodes
 from robograsp.detection.train import DetectorTrainConfig, train_detector
 from robograsp.errors import ConfigError
+from tests.boxes import box_iou
 
 pytestmark = pytest.mark.slow
 
@@ -140,15 +141,6 @@ def test_validation_split_is_stratified_by_target() -> None:
         val = stratified_val(groups, 0.2, seed)
         assert len(val) == 2 and 8 not in val and any(groups[i] == "a" for i in val)
     assert stratified_val(["a"], 0.2, 0) == set()
-
-
-def box_iou(a: np.ndarray, b: np.ndarray) -> float:
-    """IoU of two grasp boxes (class, cx, cy, w, h, confidence), normalised coordinates."""
-    (ax0, ay0), (ax1, ay1) = a[1:3] - a[3:5] / 2, a[1:3] + a[3:5] / 2
-    (bx0, by0), (bx1, by1) = b[1:3] - b[3:5] / 2, b[1:3] + b[3:5] / 2
-    inter = max(0.0, min(ax1, bx1) - max(ax0, bx0)) * max(0.0, min(ay1, by1) - max(ay0, by0))
-    union = a[3] * a[4] + b[3] * b[4] - inter
-    return float(inter / union) if union > 0 else 0.0
 
 
 def test_a_detector_trained_long_enough_finds_the_block_in_episodes_it_never_saw(

@@ -12,7 +12,7 @@ import numpy as np
 
 from robograsp.data import schema
 from robograsp.data.check import check_dataset
-from tests.detection.test_detection import box_iou
+from tests.boxes import box_iou
 from tests.teleop_app.conftest import start_app
 
 
