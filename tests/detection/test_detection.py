@@ -147,7 +147,8 @@ def test_a_detector_trained_long_enough_finds_the_block_in_episodes_it_never_saw
         found_detector: dict[str, object], tmp_path: Path) -> None:
     """Recall at IoU 0.5 on every 5th frame of 4 expert episodes of another seed (images the
     detector never saw; the block is in view in every frame), at the app's default
-    confidence 0.25: 36 or 37 of 37 in three trainings of this size when this was written.
+    confidence 0.25: 36 of 37 with this fixture when this was written (36 and 37 of 37 after
+    12 and 20 epochs).
     A detector that finds nothing, or puts its boxes in the wrong place, fails."""
     assert found_detector["map50"] >= 0.9, found_detector
     config = found_detector["config"]

@@ -9,14 +9,14 @@ import asyncio
 import json
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import aiohttp
 import numpy as np
 import pytest
 import zenoh
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from robograsp.bus.protocol import ArmCommand, ArmState, Keys
@@ -112,25 +112,62 @@ async def _engaged(ws: aiohttp.ClientWebSocketResponse, n: int = 8) -> None:
         await asyncio.sleep(1 / 90)
 
 
+async def _until(session: aiohttp.ClientSession, app: TeleopApp,
+                 holds: Callable[[dict[str, Any]], bool], timeout: float = 10.0
+                 ) -> dict[str, Any]:
+    """The status once `holds` is true of it, or the last one after `timeout` seconds: the
+    server handles a connection's messages in order but answers /api/status on another, so
+    what was just sent may not be counted yet."""
+    deadline = time.monotonic() + timeout
+    s = await _status(session, app)
+    while not holds(s) and time.monotonic() < deadline:
+        await asyncio.sleep(0.02)
+        s = await _status(session, app)
+    return s
+
+
+async def _hold_grip(ws: aiohttp.ClientWebSocketResponse, stop: asyncio.Event) -> None:
+    """A headset's steady 90 Hz stream with the grip held, until `stop`: the clutch stays
+    engaged however long a status request takes (the watchdog lets go after 0.2 s of
+    silence, and a loaded machine can take that long to answer)."""
+    k = 0
+    while not stop.is_set():
+        await ws.send_str(xr_frame(k, P0, squeeze=1.0))
+        k += 1
+        await asyncio.sleep(1 / 90)
+
+
+# Every forbidden value of every field, once, in every run: the random batches add
+# combinations, this one makes sure no single rejection goes untried by chance.
+EVERY_BAD_FIELD = [json.dumps(_set(_moving_frame(), field, value))
+                   for field, values in sorted(XR_BAD.items()) for value in values]
+
+
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(batch=st.lists(bad_message(), min_size=1, max_size=12))
+@example(batch=EVERY_BAD_FIELD)
 def test_rejected_ws_messages_are_counted_and_never_move_the_target(
         app: TeleopApp, batch: list[str | bytes]) -> None:
 
     async def scenario() -> None:
         async with aiohttp.ClientSession() as session:
             async with session.ws_connect(f"http://127.0.0.1:{app.cfg.xr_port}/ws") as ws:
-                await _engaged(ws)
-                before = await _status(session, app)
-                assert before["engaged"]
-                for raw in batch:  # interleaved with the steady (engaged) stream
-                    if isinstance(raw, bytes):
-                        await ws.send_bytes(raw)
-                    else:
-                        await ws.send_str(raw)
-                    await ws.send_str(xr_frame(99, P0, squeeze=1.0))
-                await _engaged(ws, 4)
-                after = await _status(session, app)
+                stop = asyncio.Event()
+                grip = asyncio.create_task(_hold_grip(ws, stop))
+                try:
+                    before = await _until(session, app, lambda s: s["engaged"])
+                    assert before["engaged"], before
+                    for raw in batch:  # interleaved with the steady (engaged) stream
+                        if isinstance(raw, bytes):
+                            await ws.send_bytes(raw)
+                        else:
+                            await ws.send_str(raw)
+                    counted = before["rejected_messages"] + len(batch)
+                    after = await _until(session, app,
+                                         lambda s: s["rejected_messages"] >= counted)
+                finally:
+                    stop.set()
+                    await grip
         assert after["rejected_messages"] - before["rejected_messages"] == len(batch)
         moved = np.abs(np.subtract(after["target_pos"], before["target_pos"])).max()
         assert moved * 1000 < HOLD_MM, (moved, batch)
