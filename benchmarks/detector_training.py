@@ -40,11 +40,16 @@ def defaults() -> dict[str, object]:
             if f.name not in ("data", "out", "weights")}
 
 
-def record(task: str, result: dict[str, object], episodes: int, frames: int) -> None:
+def head_commit() -> str:
+    return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                          capture_output=True, text=True).stdout.strip()
+
+
+def record(task: str, result: dict[str, object], episodes: int, frames: int,
+           commit: str) -> None:
+    """commit: the checkout's HEAD when the run started (the code that trained)."""
     import datetime
 
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
-                            capture_output=True, text=True).stdout.strip()
     runs = json.loads(RECORD.read_text()) if RECORD.is_file() else {}
     runs[task] = {"map50": result["map50"], "map50_95": result["map50_95"],
                   "seconds": result["seconds"], "episodes": episodes, "frames": frames,
@@ -62,7 +67,7 @@ def _cli(*args: str) -> str:
 
 def run(work: Path, tasks: tuple[str, ...] = TASKS, episodes: int = 50, frames: int = 500,
         train_args: tuple[str, ...] = ()) -> dict[str, dict[str, object]]:
-    results = {}
+    results, commit = {}, head_commit()
     for task in tasks:
         eps, data, out = work / "episodes" / task, work / f"yolo_{task}", work / f"run_{task}"
         if not eps.is_dir():
@@ -75,7 +80,7 @@ def run(work: Path, tasks: tuple[str, ...] = TASKS, episodes: int = 50, frames: 
                                         str(out), *train_args, "--json"))
         (work / f"result_{task}.json").write_text(json.dumps(results[task]) + "\n")
         if not train_args:
-            record(task, results[task], episodes, frames)
+            record(task, results[task], episodes, frames, commit)
         print(task, json.dumps(results[task]), flush=True)
     return results
 

@@ -2,8 +2,8 @@
 
 Random init from the model YAML unless `weights` points at a local checkpoint. On 400
 training frames per task the defaults reach held-out mAP50 0.995 (PickBig), 0.987 (PickCup)
-and 0.995 (PickGoods, by epoch 8) in about 16 to 26 min on 2 CPU cores (docs/benchmarks.md,
-"Grasp detector training").
+and 0.995 (PickGoods) in about 16 to 26 min on 2 CPU cores (docs/benchmarks.md,
+"Grasp detector training"; benchmarks/results_detector_training.json).
 """
 
 from __future__ import annotations
