@@ -19,12 +19,19 @@ from tests.browser.conftest import _two_free_ports
 pytestmark = pytest.mark.slow
 
 
-def _wait(predicate: Any, timeout: float, what: str) -> Any:
+def _poll(predicate: Any, timeout: float) -> Any:
+    """predicate()'s first truthy value within `timeout` seconds, else None."""
     deadline = time.monotonic() + timeout
     while not (value := predicate()):
         if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout} s waiting for {what}")
+            return None
         time.sleep(0.05)
+    return value
+
+
+def _wait(predicate: Any, timeout: float, what: str) -> Any:
+    if (value := _poll(predicate, timeout)) is None:
+        pytest.fail(f"timed out after {timeout} s waiting for {what}")
     return value
 
 
@@ -85,10 +92,7 @@ def test_drag_and_click_set_the_prompt(goods_app: Any, browser: Any, tmp_path: P
             for f in np.linspace(0, 1, 8):
                 page.mouse.move(*on_screen(40 + 130 * f, 30 + 120 * f))
             page.mouse.up()
-            deadline = time.monotonic() + 5
-            while (prompt := app.prompt) is None and time.monotonic() < deadline:
-                time.sleep(0.05)
-            if prompt is not None:
+            if (prompt := _poll(lambda: app.prompt, 5)) is not None:
                 break
         assert prompt is not None, "three drags on the feed set no prompt"
         assert prompt.source == "drawn"

@@ -193,12 +193,8 @@ def test_floods_and_oversized_messages_leave_the_app_running(app: TeleopApp) -> 
                 await _engaged(ws, 4)
                 # The sends return once buffered: the server may still be working through
                 # the flood. Wait (bounded) until it has counted what it was sent.
-                deadline = time.monotonic() + 10.0
-                during = await _status(session, app)
-                while (during["rejected_messages"] - start["rejected_messages"] < flood
-                       and time.monotonic() < deadline):
-                    await asyncio.sleep(0.05)
-                    during = await _status(session, app)
+                counted = start["rejected_messages"] + flood
+                during = await _until(session, app, lambda s: s["rejected_messages"] >= counted)
             # Over aiohttp's frame limit: the server closes that connection (1009) ...
             async with session.ws_connect(f"{base}/ws") as ws:
                 await ws.send_str("x" * (4 * MAX_MESSAGE_BYTES + 1))
