@@ -5,9 +5,6 @@ from __future__ import annotations
 import robograsp  # noqa: F401  (offscreen GL default before anything imports mujoco)
 
 import atexit
-import fcntl
-import hashlib
-import json
 import os
 import sys
 import tempfile
@@ -18,6 +15,7 @@ import pytest
 
 from robograsp.control.ik import IKController
 from robograsp.sim.robot_spec import RobotSpec, load_robot_spec
+from tests.cached import cached_build
 from tests.chromium import browser  # noqa: F401  (one Chromium for the whole session)
 
 # The network rule (tests/netguard/sitecustomize.py): this process and every Python child
@@ -73,9 +71,11 @@ def tiny_detector(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 # What a detector that is "trained long enough" is trained on and how: a fresh clone (CI)
-# trains it once, in about 2 minutes on 2 cores; a developer's later runs reuse it from the
+# trains it once, in about 2.5 minutes on 2 cores; a developer's later runs reuse it from the
 # pytest cache until the code it depends on changes.
-FOUND_DETECTOR = {"task": "pick_big", "episodes": 20, "seed": 11, "frames": 240,
+# 30 episodes rather than 20 (same epochs): on the home scenes of 60 unseen placements the
+# 20-episode model found the block in 46 and this one in 59.
+FOUND_DETECTOR = {"task": "pick_big", "episodes": 30, "seed": 11, "frames": 360,
                   "val_fraction": 0.25, "epochs": 16, "imgsz": 128, "batch": 8}
 _FOUND_DETECTOR_CODE = ("robograsp/detection", "robograsp/tasks", "robograsp/sim",
                         "robograsp/experts", "robograsp/control", "robograsp/data",
@@ -83,54 +83,30 @@ _FOUND_DETECTOR_CODE = ("robograsp/detection", "robograsp/tasks", "robograsp/sim
                         "robograsp/episode.py")
 
 
-def _code_digest(root: Path, parts: tuple[str, ...]) -> str:
-    h = hashlib.sha256()
-    for part in parts:
-        path = root / part
-        for f in sorted(path.rglob("*.py") if path.is_dir() else [path]):
-            if f.is_file():
-                h.update(f.relative_to(root).as_posix().encode())
-                h.update(f.read_bytes())
-    return h.hexdigest()[:16]
-
-
 @pytest.fixture(scope="session")
 def found_detector(request: pytest.FixtureRequest,
                    tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     """A YOLO11n trained on PickBig long enough to find the big block (held-out mAP50
-    0.98 and recall 36 of 37 on unseen episodes when this was set up): weights, its
-    held-out mAP and the config. Cached in the pytest cache under a key of the config,
-    the Ultralytics version and the source it depends on; a lock keeps two xdist workers
-    from training it twice."""
-    import ultralytics
-
+    0.99 when this was set up, and the block found at IoU >= 0.5 in 59 of 60 home scenes
+    of unseen placements): weights, its
+    held-out mAP and the config, built once into the pytest cache (tests/cached.py)."""
     from robograsp.collect import CollectConfig, collect
     from robograsp.detection.export import ExportConfig, export_yolo_dataset
     from robograsp.detection.train import DetectorTrainConfig, train_detector
 
-    root = Path(request.config.rootpath)
-    key = hashlib.sha256(json.dumps([FOUND_DETECTOR, ultralytics.__version__,
-                                     _code_digest(root, _FOUND_DETECTOR_CODE)])
-                         .encode()).hexdigest()[:16]
-    cache = (Path(request.config.cache.mkdir(f"found_detector-{key}"))
-             if getattr(request.config, "cache", None) is not None  # -p no:cacheprovider
-             else tmp_path_factory.mktemp("found_detector"))
-    done = cache / "result.json"
-    with (cache / ".lock").open("w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # held until the other worker's training is saved
-        if not done.is_file():
-            c = FOUND_DETECTOR
-            collect(CollectConfig(task=c["task"], episodes=c["episodes"], out=cache / "episodes",
-                                  seed=c["seed"]), progress=False)
-            data = export_yolo_dataset(ExportConfig(
-                dirs=(cache / "episodes",), out=cache / "yolo", frames=c["frames"],
-                val_fraction=c["val_fraction"])).data_yaml
-            result = train_detector(DetectorTrainConfig(
-                data=data, out=cache / "run", epochs=c["epochs"], imgsz=c["imgsz"],
-                batch=c["batch"], seed=0), verbose=False)
-            tmp = done.with_suffix(".tmp")
-            tmp.write_text(json.dumps({**result.to_json(), "config": c}))
-            tmp.replace(done)
-    out = json.loads(done.read_text())
-    out["weights"] = cache / "run" / "weights" / "best.pt"  # where this checkout keeps it
+    def build(folder: Path) -> dict[str, object]:
+        c = FOUND_DETECTOR
+        collect(CollectConfig(task=c["task"], episodes=c["episodes"], out=folder / "episodes",
+                              seed=c["seed"]), progress=False)
+        data = export_yolo_dataset(ExportConfig(
+            dirs=(folder / "episodes",), out=folder / "yolo", frames=c["frames"],
+            val_fraction=c["val_fraction"])).data_yaml
+        result = train_detector(DetectorTrainConfig(
+            data=data, out=folder / "run", epochs=c["epochs"], imgsz=c["imgsz"],
+            batch=c["batch"], seed=0), verbose=False)
+        return {**result.to_json(), "config": c}
+
+    folder, out = cached_build(request, tmp_path_factory, "found_detector", FOUND_DETECTOR,
+                               _FOUND_DETECTOR_CODE, build)
+    out["weights"] = folder / "run" / "weights" / "best.pt"  # where this checkout keeps it
     return out

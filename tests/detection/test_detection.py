@@ -147,8 +147,8 @@ def test_a_detector_trained_long_enough_finds_the_block_in_episodes_it_never_saw
         found_detector: dict[str, object], tmp_path: Path) -> None:
     """Recall at IoU 0.5 on every 5th frame of 4 expert episodes of another seed (images the
     detector never saw; the block is in view in every frame), at the app's default
-    confidence 0.25: 36 of 37 with this fixture when this was written (36 and 37 of 37 after
-    12 and 20 epochs).
+    confidence 0.25: 37 of 37 with this fixture when this was written (36 of 37 with the
+    earlier 20-episode one).
     A detector that finds nothing, or puts its boxes in the wrong place, fails."""
     assert found_detector["map50"] >= 0.9, found_detector
     config = found_detector["config"]
@@ -164,5 +164,6 @@ def test_a_detector_trained_long_enough_finds_the_block_in_episodes_it_never_saw
             found = detector.detect([ep.image("front", int(t)) for t in steps],
                                     classes=[ep.meta.target])
         ious += [box_iou(g, f) if f[5] > 0 else 0.0 for g, f in zip(truth[steps], found)]
+    print(f"found at IoU >= 0.5: {sum(iou >= 0.5 for iou in ious)} of {len(ious)}")
     assert len(ious) >= 30
     assert sum(iou >= 0.5 for iou in ious) >= 0.9 * len(ious), [round(v, 2) for v in ious]

@@ -1,12 +1,16 @@
-"""Episodes for the policy tests: real expert demonstrations recorded in the twin."""
+"""Episodes for the policy tests: real expert demonstrations recorded in the twin, and the
+two-demo policy trained on two of them once, in the pytest cache."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from robograsp.collect import CollectConfig, collect
+from tests.cached import cached_build
 
 
 @pytest.fixture(scope="session")
@@ -35,3 +39,46 @@ def turned_mug_episodes(tmp_path_factory: pytest.TempPathFactory) -> Path:
     collect(CollectConfig(task="pick_cup_yaw", target="grey_mug", placement=0, episodes=2,
                           out=out, seed=2), progress=False)
     return out
+
+
+# The policy every evaluation-path test can hold to a score: RoboGrasp (the quick preset)
+# trained on two PickBig demonstrations, one placement left and one right of the gripper.
+TWO_DEMO_POLICY = {"task": "pick_big", "seed": 3, "episodes": 4, "keep": 2, "policy": "robograsp",
+                   "steps": 600, "batch_size": 32, "lr": 3e-3, "box_dropout": 0.0,
+                   "num_threads": 1}
+_POLICY_CODE = ("robograsp/policies", "robograsp/tasks", "robograsp/sim", "robograsp/experts",
+                "robograsp/control", "robograsp/data", "robograsp/collect.py",
+                "robograsp/actions.py", "robograsp/geometry.py", "robograsp/episode.py")
+
+
+@pytest.fixture(scope="session")
+def two_demo_policy(request: pytest.FixtureRequest,
+                    tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The two-demo policy, trained once (about a minute on one core) into the pytest cache
+    with the episodes it learnt from: `episodes` (their folder), `run_dir`, `checkpoint`,
+    `config` (the PolicyConfig it was trained with)."""
+    from robograsp.policies.config import preset
+    from robograsp.policies.train import train_policy
+
+    c = TWO_DEMO_POLICY
+    p = preset("quick", c["policy"])
+    cfg = replace(p.policy, box_dropout=c["box_dropout"])
+
+    def build(folder: Path) -> dict[str, Any]:
+        every = folder / "all"
+        collect(CollectConfig(task=c["task"], episodes=c["episodes"], out=every, seed=c["seed"]),
+                progress=False)
+        (folder / "episodes").mkdir()
+        for path in sorted(every.glob("*.hdf5"))[:c["keep"]]:  # one left, one right
+            path.rename(folder / "episodes" / path.name)
+        tcfg = replace(p.train, num_threads=c["num_threads"], steps=c["steps"],
+                       batch_size=c["batch_size"], lr=c["lr"], log_every=50,
+                       checkpoint_every=c["steps"])
+        result = train_policy([folder / "episodes"], cfg, tcfg, folder / "run", progress=False)
+        return {"checkpoint": str(result.checkpoint.relative_to(folder)),
+                "final_loss": result.final_loss, "spec": c}
+
+    folder, record = cached_build(request, tmp_path_factory, "two_demo_policy", c, _POLICY_CODE,
+                                  build)
+    return {"episodes": folder / "episodes", "run_dir": folder / "run",
+            "checkpoint": folder / record["checkpoint"], "config": cfg}

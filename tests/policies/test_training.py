@@ -87,28 +87,17 @@ def _replay(policy: Policy, folder: Path):
                     box[t])), action[t]
 
 
-@pytest.fixture(scope="module")
-def two_demo_run(two_episodes: Path, tmp_path_factory: pytest.TempPathFactory):
-    """A RoboGrasp policy trained once on two demonstrations (block left / block right)."""
-    cfg, tcfg = _quick(steps=600, batch_size=32, lr=3e-3, log_every=50,
-                       checkpoint_every=600)
-    cfg = replace(cfg, box_dropout=0.0)
-    return cfg, train_policy([two_episodes], cfg, tcfg,
-                             tmp_path_factory.mktemp("two_demo") / "run", progress=False)
-
-
 @pytest.mark.slow
-def test_overfitting_two_demos_reproduces_their_actions(two_episodes: Path,
-                                                        two_demo_run) -> None:
+def test_overfitting_two_demos_reproduces_their_actions(two_demo_policy) -> None:
     """A policy trained on two demonstrations (block left / block right) must reach a low
     loss and, fed the recorded observations, command what the expert commanded: it reads
     the images (the two episodes start from the same pose) and the gripper timing."""
-    cfg, result = two_demo_run
-    losses = [m["loss"] for m in read_metrics(result.run_dir)]
+    cfg = two_demo_policy["config"]
+    losses = [m["loss"] for m in read_metrics(two_demo_policy["run_dir"])]
     assert losses[-1] < 0.1 * losses[0], losses
-    policy = Policy.load(result.checkpoint)
+    policy = Policy.load(two_demo_policy["checkpoint"])
     pos_err, grip_ok, side_ok = [], [], []
-    for chunk, action in _replay(policy, two_episodes):
+    for chunk, action in _replay(policy, two_demo_policy["episodes"]):
         assert chunk.shape == (cfg.n_action_steps, 4)
         pos_err.append(np.linalg.norm(chunk[0, :3] - action[:3]))
         grip_ok.append((chunk[0, 3] > 0.5) == (action[3] > 0.5))
@@ -140,7 +129,7 @@ class RandomPolicy:
 
 @pytest.mark.slow
 def test_the_trained_policy_lifts_the_block_on_fresh_placements_and_random_does_not(
-        two_demo_run) -> None:
+        two_demo_policy) -> None:
     """The evaluation path scores a real policy: the two-demo policy, run closed loop by
     run_rollout (what `robograsp eval` runs) on 6 scenes it never saw (its two layouts with
     the evaluation stream's jitter), lifts the big block in at least 4; a random policy on
@@ -152,8 +141,7 @@ def test_the_trained_policy_lifts_the_block_on_fresh_placements_and_random_does_
     from robograsp.tasks.registry import get_task
     from robograsp.tasks.seeding import draw_scene
 
-    _, result = two_demo_run
-    trained = Policy.load(result.checkpoint)
+    trained = Policy.load(two_demo_policy["checkpoint"])
     robot, task = load_robot_spec("rg6"), get_task("pick_big")
     ik = IKController(robot)
     scores = {}
