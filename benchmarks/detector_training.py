@@ -37,7 +37,7 @@ def defaults() -> dict[str, object]:
     from robograsp.detection.train import DetectorTrainConfig
 
     return {f.name: f.default for f in fields(DetectorTrainConfig)
-            if f.name not in ("data", "out", "weights")}
+            if f.init and f.name not in ("data", "out", "weights")}
 
 
 def head_commit() -> str:

@@ -132,7 +132,8 @@ def _cmd_detector_export(args: argparse.Namespace) -> int:
 
     result = export_yolo_dataset(ExportConfig(dirs=tuple(args.dirs), out=args.out,
                                               frames=args.frames, camera=args.camera,
-                                              seed=args.seed), progress=sys.stderr.isatty())
+                                              seed=args.seed, obb=args.obb),
+                                 progress=sys.stderr.isatty())
     summary = result.to_json()
     print(json.dumps(summary) if args.json else
           f"wrote {summary['train_frames']} train / {summary['val_frames']} val frames "
@@ -185,12 +186,16 @@ def _add_detector(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--frames", type=int, default=400, help="frames in total")
     e.add_argument("--camera", default="front")
     e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--obb", action="store_true",
+                   help="oriented boxes (episode version 2) for an OBB model")
     e.add_argument("--json", action="store_true")
     e.set_defaults(handler=_cmd_detector_export)
     t = dsub.add_parser("train", help="train YOLO11 offline; report held-out mAP")
     t.add_argument("--data", type=Path, required=True, help="data.yaml or its folder")
     t.add_argument("--out", type=Path, default=Path("runs/detector"))
-    t.add_argument("--model", default="yolo11n.yaml", help="model YAML (random init)")
+    t.add_argument("--model", default="yolo11n.yaml",
+                   help="model YAML (random init); for a dataset exported with --obb, its OBB "
+                        "version (yolo11n.yaml -> yolo11n-obb.yaml)")
     t.add_argument("--weights", type=Path, default=None, help="local .pt to start from")
     t.add_argument("--epochs", type=int, default=25)
     t.add_argument("--imgsz", type=int, default=320)

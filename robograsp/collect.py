@@ -171,4 +171,4 @@ def _open_writer(cfg: CollectConfig, task: TaskSpec, twin: Twin, placement: int,
     )
     cameras = {c: CameraInfo(c, cfg.scene.image_width, cfg.scene.image_height,
                              twin.intrinsics(c)) for c in twin.cameras}
-    return EpisodeWriter(cfg.out, meta, cameras)
+    return EpisodeWriter(cfg.out, meta, cameras, obbs=True)

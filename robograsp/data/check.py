@@ -56,10 +56,10 @@ def _array_problems(name: str, arr: np.ndarray, want: tuple[int | None, ...],
 
 
 def _check_arrays(ep: EpisodeReader, problems: list[str]) -> int | None:
-    """Check STEP_ARRAYS (+ the optional predicted box and human marks) one at a time, so
+    """Check STEP_ARRAYS (+ the optional ones present) one at a time, so
     that at most one dataset is in memory; returns T, or None if unknown."""
     expected = ep.meta.step_shapes()
-    for name, trailing in ((schema.GRASP_BOX_PRED, (6,)), (schema.ACTION_HUMAN, ())):
+    for name, trailing in ep.meta.step_shapes(optional=True).items():
         if ep.has(name):  # optional datasets
             expected[name] = trailing
     # T is defined by the timestamps (their length, read without their data); without

@@ -66,6 +66,15 @@ def _where(mask: np.ndarray, dims: tuple[str, ...] = ("step",)) -> str:
     return f" at {first} ({count})"
 
 
+def _class_id_problems(class_id: np.ndarray, n_classes: int,
+                       dims: tuple[str, ...]) -> list[str]:
+    bad_id = (class_id != np.round(class_id)) | (class_id < 0) | (class_id >= n_classes)
+    if bad_id.any():
+        return [f"class_id is not an integer index into class_names (0..{n_classes - 1})"
+                + _where(bad_id, dims)]
+    return []
+
+
 def box_problems(boxes: np.ndarray, n_classes: int,
                  dims: tuple[str, ...] = ("step", "object")) -> list[str]:
     """Range problems in grasp boxes.
@@ -77,19 +86,41 @@ def box_problems(boxes: np.ndarray, n_classes: int,
 
     Every row is checked, "no box" rows included: they must be schema.NO_BOX-like (in range).
     """
-    problems: list[str] = []
-    class_id = boxes[..., 0]
-    bad_id = (class_id != np.round(class_id)) | (class_id < 0) | (class_id >= n_classes)
-    if bad_id.any():
-        problems.append(
-            f"class_id is not an integer index into class_names (0..{n_classes - 1})"
-            + _where(bad_id, dims)
-        )
+    problems = _class_id_problems(boxes[..., 0], n_classes, dims)
     for i, name in enumerate(schema.GRASP_BOX_FIELDS[1:], start=1):
         vals = boxes[..., i]
         bad = (vals < 0.0) | (vals > 1.0)
         if bad.any():
             problems.append(f"{name} outside [0, 1]" + _where(bad, dims))
+    return problems
+
+
+# An oriented box is not clipped to the image, so its centre and sides may pass the edge a
+# little; these bounds refuse only what no camera view produces (a box far off the image).
+_OBB_CENTRE = (-0.5, 1.5)
+_OBB_SIDE = (0.0, 2.0)
+
+
+def obb_problems(obbs: np.ndarray, n_classes: int,
+                 dims: tuple[str, ...] = ("step", "object")) -> list[str]:
+    """Range problems in (..., 7) oriented boxes (schema.OBB_FIELDS): the class id as in
+    box_problems, the centre and sides in loose image bounds, w >= h, the angle in
+    [0, pi) and the confidence in [0, 1]."""
+    problems = _class_id_problems(obbs[..., 0], n_classes, dims)
+    checks = {"cx": (obbs[..., 1], *_OBB_CENTRE), "cy": (obbs[..., 2], *_OBB_CENTRE),
+              "w": (obbs[..., 3], *_OBB_SIDE), "h": (obbs[..., 4], *_OBB_SIDE),
+              "confidence": (obbs[..., 6], 0.0, 1.0)}
+    for name, (vals, lo, hi) in checks.items():
+        bad = (vals < lo) | (vals > hi)
+        if bad.any():
+            problems.append(f"obb {name} outside [{lo}, {hi}]" + _where(bad, dims))
+    angle = obbs[..., 5]
+    bad = (angle < 0.0) | (angle >= np.pi)
+    if bad.any():
+        problems.append("obb angle outside [0, pi)" + _where(bad, dims))
+    bad = obbs[..., 4] > obbs[..., 3] + 1e-9
+    if bad.any():
+        problems.append("obb h > w (w is the long side)" + _where(bad, dims))
     return problems
 
 
@@ -117,6 +148,8 @@ def range_problems(name: str, values: np.ndarray, n_classes: int,
     """
     if name in (schema.GRASP_BOX, schema.GRASP_BOX_PRED, schema.OBJECT_BOXES):
         return box_problems(values, n_classes, dims)
+    if name in (schema.GRASP_OBB, schema.OBJECT_OBBS):
+        return obb_problems(values, n_classes, dims)
     if name == schema.GRIPPER:
         return gripper_problems(values)
     if name == schema.EE_POSE:
@@ -215,12 +248,14 @@ class EpisodeMeta:
                       if getattr(self, name) is not None})
         return attrs
 
-    def step_shapes(self) -> dict[str, tuple[int, ...]]:
-        """schema.STEP_ARRAYS with N, K, A resolved: dataset path -> per-step shape."""
+    def step_shapes(self, optional: bool = False) -> dict[str, tuple[int, ...]]:
+        """schema.STEP_ARRAYS (or, with `optional`, schema.OPTIONAL_STEP_ARRAYS) with N, K,
+        A resolved: dataset path -> per-step shape."""
         sizes = {"N": len(self.joint_names), "K": len(self.object_names),
                  "A": len(self.action_layout)}
+        arrays = schema.OPTIONAL_STEP_ARRAYS if optional else schema.STEP_ARRAYS
         return {name: tuple(sizes[d] if isinstance(d, str) else d for d in shape)
-                for name, shape in schema.STEP_ARRAYS.items()}
+                for name, shape in arrays.items()}
 
 
 @dataclass(frozen=True)

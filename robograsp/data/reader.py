@@ -74,9 +74,10 @@ class EpisodeReader:
             raise self._fail(f"attribute format is {fmt!r}, expected {schema.FORMAT!r} "
                              "(not a RoboGrasp episode?)")
         version = attrs.get("version")
-        if version != schema.VERSION:
-            raise self._fail(f"episode format version {version!r} found, but only version "
-                             f"{schema.VERSION} is supported")
+        if not isinstance(version, int | np.integer) or int(version) not in \
+                schema.READABLE_VERSIONS:
+            raise self._fail(f"episode format version {version!r} found, but only versions "
+                             f"{', '.join(map(str, schema.READABLE_VERSIONS))} are supported")
         missing = [name for name in schema.REQUIRED_ATTRS if name not in attrs]
         if missing:
             raise self._fail(f"missing required attribute(s): {', '.join(missing)}")
@@ -166,8 +167,8 @@ class EpisodeReader:
         the schema does not name."""
         if key == schema.TIMESTAMPS:
             return (None,)
-        trailing = {**self._info.step_shapes(), schema.GRASP_BOX_PRED: (6,),
-                    schema.ACTION_HUMAN: ()}.get(key)
+        trailing = {**self._info.step_shapes(),
+                    **self._info.step_shapes(optional=True)}.get(key)
         if trailing is not None:
             return (self._steps(), *trailing)
         folder = key.rpartition("/")[0]

@@ -6,7 +6,7 @@ One file per episode. Layout (T = number of control steps, N = arm joints, K = o
 
 attrs (file root)
     format       "robograsp-episode"
-    version      int, == VERSION
+    version      int, one of READABLE_VERSIONS; written as VERSION
     task         task name, e.g. "pick_cup"
     target       target object name, e.g. "grey_mug"
     robot        robot spec name
@@ -36,6 +36,9 @@ attrs (file root)
 /observations/object_poses  float64 (T, K, 7) every object's pose in the base frame
 /observations/grasp_box_pred float64 (T, 6) optional: the detector's box per step (class ids
                             in class_names), from `detector label` or the app's live detector
+/observations/grasp_obb     float64 (T, 7) optional (version 2): the target's oriented grasp
+                            box (OBB_FIELDS)
+/observations/object_obbs   float64 (T, K, 7) optional (version 2): every object's oriented box
 /action                     float64 (T, A) commanded action, columns per action_layout
 /action_human               float64 (T,) optional, in source="policy" episodes: 1 where the
                             operator had taken over (the step's action is human), 0 where
@@ -48,7 +51,10 @@ from __future__ import annotations
 from typing import Final
 
 FORMAT: Final = "robograsp-episode"
-VERSION: Final = 1
+# Version 2 added the optional oriented boxes (GRASP_OBB, OBJECT_OBBS); a version-1 file is
+# a version-2 file without them, so both are read.
+VERSION: Final = 2
+READABLE_VERSIONS: Final = (1, 2)
 FILE_SUFFIX: Final = ".hdf5"
 # Episodes being written carry this suffix until they are complete and renamed.
 PARTIAL_SUFFIX: Final = ".partial"
@@ -59,6 +65,12 @@ SOURCES: Final = ("teleop", "expert", "policy")
 # image width / height, and a confidence; confidence 0 means "no box" (the rest is ignored).
 GRASP_BOX_FIELDS: Final = ("class_id", "cx", "cy", "w", "h", "confidence")
 NO_BOX: Final = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+# An oriented grasp box (robograsp/tasks/grasp_box.py): class id, centre normalised as above,
+# side lengths divided by the image width (one scale for both, so the angle means the same
+# in pixels), w >= h, the long side's angle in [0, pi) rad from the image's u axis towards v
+# (Ultralytics' xywhr), and a confidence (0 = no box).
+OBB_FIELDS: Final = ("class_id", "cx", "cy", "w", "h", "angle", "confidence")
+NO_OBB: Final = (0.0,) * 7
 
 REQUIRED_ATTRS: Final = (
     "format",
@@ -89,6 +101,8 @@ GRASP_BOX: Final = "observations/grasp_box"
 GRASP_BOX_PRED: Final = "observations/grasp_box_pred"  # written by the detector, optional
 OBJECT_BOXES: Final = "observations/object_boxes"
 OBJECT_POSES: Final = "observations/object_poses"
+GRASP_OBB: Final = "observations/grasp_obb"  # version 2, optional
+OBJECT_OBBS: Final = "observations/object_obbs"  # version 2, optional
 ACTION: Final = "action"
 ACTION_HUMAN: Final = "action_human"  # policy runs with take-over, optional
 TIMESTAMPS: Final = "timestamps"
@@ -113,4 +127,13 @@ STEP_ARRAYS: Final[dict[str, tuple[int | str, ...]]] = {
     OBJECT_POSES: ("K", 7),
     ACTION: ("A",),
     TIMESTAMPS: (),
+}
+
+# Per-step arrays an episode may have or not (symbols as in STEP_ARRAYS): the writer creates
+# them on request, the reader and the checker check those present.
+OPTIONAL_STEP_ARRAYS: Final[dict[str, tuple[int | str, ...]]] = {
+    GRASP_BOX_PRED: (6,),
+    ACTION_HUMAN: (),
+    GRASP_OBB: (7,),
+    OBJECT_OBBS: ("K", 7),
 }

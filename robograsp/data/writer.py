@@ -95,7 +95,8 @@ class EpisodeWriter:
     """
 
     def __init__(self, out_dir: Path, meta: EpisodeMeta, cameras: Mapping[str, CameraInfo],
-                 predictions: bool = False, human_marks: bool = False) -> None:
+                 predictions: bool = False, human_marks: bool = False,
+                 obbs: bool = False) -> None:
         """Create `out_dir/<task>_<YYYYmmddTHHMMSS>_<hex6>.hdf5.partial` (never overwriting).
 
         Args:
@@ -106,6 +107,8 @@ class EpisodeWriter:
                 (/observations/grasp_box_pred; `add_step(grasp_box_pred=...)` then required).
             human_marks: also record per step whether the operator had taken over from a
                 policy (/action_human; `add_step(human=...)` then required).
+            obbs: also record oriented grasp boxes (/observations/grasp_obb and
+                object_obbs; `add_step(grasp_obb=..., object_obbs=...)` then required).
         """
         if not _TASK_NAME.fullmatch(meta.task):
             raise ConfigError(f"task {meta.task!r} cannot be used in a file name; use "
@@ -117,6 +120,7 @@ class EpisodeWriter:
         self._cameras = dict(cameras)
         self._predictions = predictions
         self._human_marks = human_marks
+        self._obbs = obbs
         self._n_steps = 0
         self._last_timestamp = -np.inf
         out_dir = Path(out_dir)
@@ -169,10 +173,11 @@ class EpisodeWriter:
 
     def _step_shapes(self) -> dict[str, tuple[int, ...]]:
         shapes = self._meta.step_shapes()
-        if self._predictions:
-            shapes[schema.GRASP_BOX_PRED] = (6,)
-        if self._human_marks:
-            shapes[schema.ACTION_HUMAN] = ()
+        optional = self._meta.step_shapes(optional=True)
+        wanted = {schema.GRASP_BOX_PRED: self._predictions,
+                  schema.ACTION_HUMAN: self._human_marks,
+                  schema.GRASP_OBB: self._obbs, schema.OBJECT_OBBS: self._obbs}
+        shapes.update({name: optional[name] for name, on in wanted.items() if on})
         return shapes
 
     @property
@@ -225,7 +230,8 @@ class EpisodeWriter:
                  gripper: float | np.ndarray, grasp_box: np.ndarray, object_boxes: np.ndarray,
                  object_poses: np.ndarray, action: np.ndarray, timestamp: float,
                  grasp_box_pred: np.ndarray | None = None,
-                 human: bool | None = None) -> None:
+                 human: bool | None = None, grasp_obb: np.ndarray | None = None,
+                 object_obbs: np.ndarray | None = None) -> None:
         """Append one control step. Everything is validated before anything is written.
 
         Args:
@@ -237,6 +243,8 @@ class EpisodeWriter:
             action: (A,) commanded action; timestamp: seconds since the start, non-decreasing.
             grasp_box_pred: (6,) the live detector's box, when opened with predictions=True.
             human: whether the operator commanded this step, when opened with human_marks=True.
+            grasp_obb, object_obbs: (7,) and (K, 7) oriented boxes (schema.OBB_FIELDS), when
+                opened with obbs=True.
 
         Raises EpisodeError naming the field on a bad value, or if the writer is not open.
         """
@@ -259,8 +267,14 @@ class EpisodeWriter:
         if (human is not None) != self._human_marks:
             raise self._fail("add_step: human must be given exactly when the writer was "
                              "opened with human_marks=True")
+        if (grasp_obb is not None or object_obbs is not None) != self._obbs or (
+                self._obbs and (grasp_obb is None or object_obbs is None)):
+            raise self._fail("add_step: grasp_obb and object_obbs must both be given exactly "
+                             "when the writer was opened with obbs=True")
         if grasp_box_pred is not None:
             values[schema.GRASP_BOX_PRED] = grasp_box_pred
+        if grasp_obb is not None:
+            values[schema.GRASP_OBB], values[schema.OBJECT_OBBS] = grasp_obb, object_obbs
         if human is not None:
             values[schema.ACTION_HUMAN] = float(bool(human))
         arrays = {name: self._array(name, v, shapes[name]) for name, v in values.items()}

@@ -251,10 +251,11 @@ class WriterProcess:
         return result
 
     def open(self, out_dir: Path, meta: EpisodeMeta, cameras: Mapping[str, CameraInfo],
-             predictions: bool = False, human_marks: bool = False) -> RemoteEpisodeWriter:
+             predictions: bool = False, human_marks: bool = False,
+             obbs: bool = False) -> RemoteEpisodeWriter:
         """Start an episode in the child; same arguments and errors as EpisodeWriter()."""
         path = self.call("open", (Path(out_dir), meta, dict(cameras), predictions,
-                                  human_marks))
+                                  human_marks, obbs))
         assert self.pid is not None
         return RemoteEpisodeWriter(self, Path(path), self.pid)
 

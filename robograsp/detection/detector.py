@@ -2,7 +2,10 @@
 
 Used by `detector label`, evaluation and the app. Boxes follow the episode schema's
 layout (class_id, cx, cy, w, h, confidence), with class ids indexing `names` (the
-detector's own classes; map by name when writing into an episode).
+detector's own classes; map by name when writing into an episode). An oriented-box model
+(`detector export --obb`, yolo11n-obb) gives the same axis-aligned boxes, around its
+rotated ones, to every caller of `detect` / `detect_all`, and the rotated ones themselves
+(schema.OBB_FIELDS) through `detect_all_obb`.
 """
 
 from __future__ import annotations
@@ -16,6 +19,9 @@ import numpy as np
 from robograsp.data.schema import NO_BOX
 from robograsp.detection.offline import load_yolo
 from robograsp.errors import ConfigError
+from robograsp.tasks.grasp_box import obb_to_box
+
+TASKS = ("detect", "obb")
 
 
 def box_classes(prompted: bool, target: str, task_classes: Sequence[str],
@@ -42,6 +48,10 @@ class GraspDetector:
     def __init__(self, weights: str | Path, device: str = "cpu", imgsz: int | None = None,
                  conf: float = 0.25) -> None:
         self.model = load_yolo(Path(weights), "detector weights")
+        if self.model.task not in TASKS:
+            raise ConfigError(f"detector weights {weights}: a {self.model.task!r} model; a "
+                              f"grasp detector is one of {', '.join(TASKS)}")
+        self.oriented = self.model.task == "obb"
         names = self.model.names
         self.names: tuple[str, ...] = tuple(names[i] for i in sorted(names))
         self.imgsz = int(imgsz or self.model.overrides.get("imgsz") or 320)
@@ -54,22 +64,29 @@ class GraspDetector:
                               f"{', '.join(self.names)}")
         return self.names.index(name)
 
-    def detect_all(self, frames: Sequence[np.ndarray]) -> list[np.ndarray]:
-        """Every box per frame: a list of (K_i, 6) arrays, highest confidence first.
-
-        frames: (H, W, 3) uint8 RGB images.
-        """
-        if not frames:
-            return []
+    def _predict(self, frames: Sequence[np.ndarray]) -> list:
         for i, f in enumerate(frames):
             if f.ndim != 3 or f.shape[2] != 3 or f.dtype != np.uint8:
                 raise ConfigError(f"frame {i}: expected (H, W, 3) uint8 RGB, got "
                                   f"{f.shape} {f.dtype}")
         bgr = [cv2.cvtColor(f, cv2.COLOR_RGB2BGR) for f in frames]
-        results = self.model.predict(bgr, imgsz=self.imgsz, conf=self.conf,
-                                     device=self.device, verbose=False)
+        return self.model.predict(bgr, imgsz=self.imgsz, conf=self.conf,
+                                  device=self.device, verbose=False)
+
+    def detect_all(self, frames: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """Every box per frame: a list of (K_i, 6) arrays, highest confidence first (an
+        oriented model's boxes as the axis-aligned boxes around them).
+
+        frames: (H, W, 3) uint8 RGB images.
+        """
+        if not frames:
+            return []
+        if self.oriented:
+            return [np.array([obb_to_box(row, f.shape[1], f.shape[0]) for row in rows]
+                             ).reshape(-1, 6)
+                    for f, rows in zip(frames, self.detect_all_obb(frames))]
         out = []
-        for r in results:
+        for r in self._predict(frames):
             b = r.boxes
             if b is None or len(b) == 0:
                 out.append(np.zeros((0, 6)))
@@ -77,6 +94,30 @@ class GraspDetector:
             rows = np.concatenate([b.cls.cpu().numpy()[:, None], b.xywhn.cpu().numpy(),
                                    b.conf.cpu().numpy()[:, None]], axis=1).astype(np.float64)
             out.append(rows[np.argsort(-rows[:, 5])])
+        return out
+
+    def detect_all_obb(self, frames: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """An oriented model's boxes per frame: (K_i, 7) arrays (schema.OBB_FIELDS: centre
+        by width and height, sides by the width, w >= h, angle in [0, pi)), highest
+        confidence first."""
+        if not self.oriented:
+            raise ConfigError("these detector weights predict axis-aligned boxes; train on a "
+                              "dataset exported with `detector export --obb` for oriented ones")
+        out = []
+        for f, r in zip(frames, self._predict(frames)):
+            b = r.obb
+            if b is None or len(b) == 0:
+                out.append(np.zeros((0, 7)))
+                continue
+            height, width = f.shape[:2]
+            cx, cy, w, h, angle = b.xywhr.cpu().numpy().astype(np.float64).T
+            swap = h > w  # the schema's form: w the long side, its angle in [0, pi)
+            w, h = np.where(swap, h, w), np.where(swap, w, h)
+            angle = np.where(swap, angle + np.pi / 2, angle) % np.pi
+            rows = np.stack([b.cls.cpu().numpy().astype(np.float64), cx / width, cy / height,
+                             w / width, h / width, angle,
+                             b.conf.cpu().numpy().astype(np.float64)], axis=1)
+            out.append(rows[np.argsort(-rows[:, 6])])
         return out
 
     def detect(self, frames: Sequence[np.ndarray], classes: Sequence[str] | None = None

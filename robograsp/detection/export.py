@@ -6,6 +6,11 @@ to new placements, as the paper's held-out evaluation does, and stratified by ta
 each target has about the same share of its episodes on each side. Labels are the ground-truth
 grasp boxes of every object that is a *target* of its task and visible (the small block of
 PickBig is a distractor and is not labelled; all four goods of PickGoods are).
+
+With `obb` (`--obb`) the labels are the oriented boxes (/observations/object_obbs, episode
+version 2) in Ultralytics' OBB format, `class x1 y1 x2 y2 x3 y3 x4 y4` (corners normalised
+by the image width and height), for a `yolo11n-obb.yaml` model; data.yaml then says
+`boxes: obb`, which `detector train` reads to pick the model.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from robograsp.data import schema
 from robograsp.data.check import check_dataset
 from robograsp.data.reader import EpisodeReader
 from robograsp.errors import ConfigError
+from robograsp.tasks.grasp_box import obb_corners
 from robograsp.tasks.registry import get_task
 
 
@@ -34,6 +40,7 @@ class ExportConfig:
     camera: str = "front"
     val_fraction: float = 0.2
     seed: int = 0
+    obb: bool = False
 
     def __post_init__(self) -> None:
         if self.frames < 2:
@@ -144,23 +151,25 @@ def sample_frames(paths: list[Path], frames: int, val_fraction: float, seed: int
     return refs
 
 
-def write_data_yaml(out: Path, names: tuple[str, ...]) -> Path:
+def write_data_yaml(out: Path, names: tuple[str, ...], obb: bool = False) -> Path:
     for split in ("train", "val"):
         (out / "images" / split).mkdir(parents=True, exist_ok=True)
         (out / "labels" / split).mkdir(parents=True, exist_ok=True)
     data_yaml = out / "data.yaml"
     data_yaml.write_text(yaml.safe_dump({
         "path": str(out.resolve()), "train": "images/train", "val": "images/val",
-        "names": dict(enumerate(names))}, sort_keys=False))
+        "names": dict(enumerate(names)), "boxes": "obb" if obb else "axis-aligned"},
+        sort_keys=False))
     return data_yaml
 
 
 def write_frame(out: Path, ref: FrameRef, image: np.ndarray,
-                boxes: list[tuple[int, float, float, float, float]]) -> None:
-    """Write one image and its YOLO label file (class cx cy w h, normalised)."""
+                boxes: list[tuple[float, ...]]) -> None:
+    """Write one image and its YOLO label file: rows of (class, normalised numbers...),
+    `class cx cy w h` or, for oriented boxes, `class x1 y1 ... x4 y4`."""
     cv2.imwrite(str(out / "images" / ref.split / f"{ref.stem}.jpg"),
                 cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
-    lines = [f"{c} {cx:.6f} {cy:.6f} {w:.6f} {h:.6f}" for c, cx, cy, w, h in boxes]
+    lines = [" ".join([str(int(c)), *(f"{v:.6f}" for v in rest)]) for c, *rest in boxes]
     (out / "labels" / ref.split / f"{ref.stem}.txt").write_text(
         "\n".join(lines) + "\n" if lines else "")
 
@@ -169,7 +178,7 @@ def export_yolo_dataset(cfg: ExportConfig, progress: bool = False) -> ExportResu
     paths = _episodes(cfg.dirs)
     names = class_names_for(paths)
     refs = sample_frames(paths, cfg.frames, cfg.val_fraction, cfg.seed)
-    data_yaml = write_data_yaml(cfg.out, names)
+    data_yaml = write_data_yaml(cfg.out, names, cfg.obb)
     by_episode: dict[Path, list[FrameRef]] = {}
     for ref in refs:
         by_episode.setdefault(ref.episode, []).append(ref)
@@ -192,14 +201,26 @@ def _export_episode(path: Path, cfg: ExportConfig, names: tuple[str, ...],
         if cfg.camera not in r.camera_names:
             raise ConfigError(f"{path}: no camera {cfg.camera!r}; cameras: "
                               f"{', '.join(r.camera_names)}")
-        boxes = r.array(schema.OBJECT_BOXES)
+        if cfg.obb and not r.has(schema.OBJECT_OBBS):
+            raise ConfigError(f"{path}: no oriented boxes ({schema.OBJECT_OBBS}; episodes "
+                              f"recorded before format version 2 have none): export it "
+                              "without --obb")
+        boxes = r.array(schema.OBJECT_OBBS if cfg.obb else schema.OBJECT_BOXES)
+        info = r.cameras[cfg.camera]
         targets = set(get_task(r.meta.task).target_names)
         episode_names = list(r.meta.class_names)
         for ref in refs:
-            labels = []
+            labels: list[tuple[float, ...]] = []
             for box in boxes[ref.step]:
-                cls, cx, cy, w, h, conf = (float(v) for v in box)
-                name = episode_names[int(cls)]
-                if conf > 0 and name in targets:
-                    labels.append((names.index(name), cx, cy, w, h))
+                name = episode_names[int(box[0])]
+                if box[-1] <= 0 or name not in targets:
+                    continue
+                if cfg.obb:
+                    # Corners past the image edge are clipped to it: Ultralytics drops a
+                    # label with any coordinate outside [0, 1].
+                    corners = obb_corners(box, info.width, info.height)
+                    corners = np.clip(corners / [info.width, info.height], 0.0, 1.0)
+                    labels.append((names.index(name), *corners.ravel()))
+                else:
+                    labels.append((names.index(name), *(float(v) for v in box[1:5])))
             write_frame(cfg.out, ref, r.image(cfg.camera, ref.step), labels)

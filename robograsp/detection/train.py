@@ -9,7 +9,7 @@ and 0.995 (PickGoods) in about 16 to 26 min on 2 CPU cores (docs/benchmarks.md,
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
@@ -21,7 +21,9 @@ from robograsp.errors import ConfigError
 @dataclass(frozen=True)
 class DetectorTrainConfig:
     """data: data.yaml from `detector export`; model: an Ultralytics model YAML (built
-    from scratch) such as yolo11n.yaml or yolo11m.yaml; weights: a local .pt to start from.
+    from scratch) such as yolo11n.yaml or yolo11m.yaml, for a dataset exported with `--obb`
+    its oriented-box version (yolo11n.yaml -> yolo11n-obb.yaml; `model` then names it);
+    weights: a local .pt to start from (an OBB checkpoint for an OBB dataset).
     fliplr: horizontal-flip probability, 0 by default (Ultralytics: 0.5): a grasp box can
     mark one side of a symmetric object (the plastic cup's wall on its -y side), and a
     mirrored frame puts that box on the other side, a label the fixed camera never sees."""
@@ -38,6 +40,7 @@ class DetectorTrainConfig:
     mosaic: float = 0.5
     fliplr: float = 0.0
     patience: int = 15
+    oriented: bool = field(default=False, init=False)  # from data.yaml's `boxes: obb`
 
     def __post_init__(self) -> None:
         data = Path(self.data)
@@ -63,6 +66,13 @@ class DetectorTrainConfig:
         if self.weights is None and not self.model.endswith(".yaml"):
             raise ConfigError(f"--model must be a model YAML (e.g. yolo11n.yaml), got "
                               f"{self.model!r}; pass a local checkpoint with --weights")
+        oriented = spec.get("boxes") == "obb"
+        if oriented and not self.model.endswith("-obb.yaml"):
+            object.__setattr__(self, "model", self.model.removesuffix(".yaml") + "-obb.yaml")
+        elif not oriented and self.model.endswith("-obb.yaml"):
+            raise ConfigError(f"--model {self.model} predicts oriented boxes, but {data} has "
+                              "axis-aligned labels; export with `detector export --obb`")
+        object.__setattr__(self, "oriented", oriented)
         if self.weights is not None and not Path(self.weights).is_file():
             raise ConfigError(f"--weights: file not found: {self.weights}")
         if self.epochs < 1 or self.imgsz < 32 or self.imgsz % 32:
@@ -101,10 +111,14 @@ def _drop_label_caches(data: Path) -> None:
 def train_detector(cfg: DetectorTrainConfig, verbose: bool = True) -> DetectorTrainResult:
     """Train, then validate best.pt. `cfg.weights` (and best.pt) load through the safe
     loader (load_yolo): a file that would run code raises UnsafeWeightsError unread."""
+    task = "obb" if cfg.oriented else "detect"
     if cfg.weights is not None:
         model = load_yolo(cfg.weights, "--weights")
+        if model.task != task:
+            raise ConfigError(f"--weights {cfg.weights} is a {model.task!r} model, but "
+                              f"{cfg.data} needs a {task!r} one")
     else:
-        model = ultralytics_yolo()(cfg.model, task="detect")
+        model = ultralytics_yolo()(cfg.model, task=task)
     _drop_label_caches(cfg.data)
     start = time.monotonic()
     cfg.out.mkdir(parents=True, exist_ok=True)

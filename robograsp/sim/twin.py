@@ -18,7 +18,7 @@ from robograsp.geometry import FloatArray, Pose, yaw_quat
 from robograsp.sim.gl_compat import before_first_gl_context
 from robograsp.sim.robot_spec import RobotSpec
 from robograsp.sim.scene import FRONT_CAMERA, WRIST_CAMERA, SceneConfig, build_scene
-from robograsp.tasks.grasp_box import box_from_points, intrinsics_from_fovy
+from robograsp.tasks.grasp_box import box_from_points, intrinsics_from_fovy, obb_from_points
 from robograsp.tasks.spec import Appearance, Placement, TaskSpec
 
 
@@ -191,12 +191,22 @@ class Twin:
         out[:3, 3] = self.data.cam_xpos[cam]
         return out
 
+    def _region_points(self, name: str) -> FloatArray:
+        """The corners of object `name`'s grasp region in the base frame."""
+        corners = self.task.object(name).region.corners()
+        pose = self.object_pose(name)
+        return corners @ pose.matrix()[:3, :3].T + pose.pos
+
     def grasp_box(self, name: str, camera: str = FRONT_CAMERA) -> FloatArray:
         """(6,) ground-truth grasp box of object `name` in `camera` (class = task class id)."""
-        obj = self.task.object(name)
-        corners = obj.region.corners()
-        pose = self.object_pose(name)
-        world = corners @ pose.matrix()[:3, :3].T + pose.pos
-        return box_from_points(world, self.intrinsics(camera), self.extrinsics(camera),
-                               self.config.image_width, self.config.image_height,
-                               self.task.class_names.index(name))
+        return box_from_points(self._region_points(name), self.intrinsics(camera),
+                               self.extrinsics(camera), self.config.image_width,
+                               self.config.image_height, self.task.class_names.index(name))
+
+    def grasp_obb(self, name: str, camera: str = FRONT_CAMERA) -> FloatArray:
+        """(7,) ground-truth oriented grasp box of `name` in `camera` (schema.OBB_FIELDS):
+        the smallest rotated rectangle around the same projected region, so a turned mug's
+        handle box turns with it."""
+        return obb_from_points(self._region_points(name), self.intrinsics(camera),
+                               self.extrinsics(camera), self.config.image_width,
+                               self.config.image_height, self.task.class_names.index(name))

@@ -288,12 +288,12 @@ class Recorder:
                 episode.writer = self._process.open(
                     self.out_dir, episode.meta, episode.cameras,
                     predictions=self._prediction is not None,
-                    human_marks=episode.human is not None)
+                    human_marks=episode.human is not None, obbs=True)
             else:
                 episode.writer = EpisodeWriter(
                     self.out_dir, episode.meta, episode.cameras,
                     predictions=self._prediction is not None,
-                    human_marks=episode.human is not None)
+                    human_marks=episode.human is not None, obbs=True)
         except (OSError, RoboGraspError) as exc:  # e.g. the disk is full before the first frame
             self._give_up(episode, f"cannot start recording in {self.out_dir}: "
                                    f"{describe(exc)}")

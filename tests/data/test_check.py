@@ -77,7 +77,7 @@ DAMAGE: dict[str, tuple[Callable[[Path], None], list[str]]] = {
     "missing_dataset": (edit(lambda f: f.__delitem__(schema.QPOS)),
                         ["missing dataset 'observations/qpos'"]),
     "wrong_version": (edit(lambda f: f.attrs.__setitem__("version", 99)),
-                      ["version 99 found", f"only version {schema.VERSION} is supported"]),
+                      ["version 99 found", "only versions 1, 2 are supported"]),
     "wrong_format": (edit(lambda f: f.attrs.__setitem__("format", "other")),
                      ["attribute format is 'other'"]),
     "missing_attr": (edit(lambda f: f.attrs.__delitem__("robot")),
