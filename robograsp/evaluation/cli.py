@@ -19,7 +19,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
                      target=args.target, detector=args.detector, seed=args.seed,
                      video_dir=args.video, max_seconds=args.max_seconds, device=args.device,
                      inference_steps=args.inference_steps, action_steps=args.action_steps,
-                     gripper=args.gripper,
+                     gripper=args.gripper, box_guidance=args.box_guidance,
                      placements=args.placements)
     result = evaluate(cfg, progress=None if not args.json else False)
     if args.out is not None:
@@ -73,6 +73,9 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--gripper", choices=["latch", "raw"], default="latch",
                    help="latch: a closing command holds until it clearly opens (the "
                    "default, as in the app); raw: the model's command as predicted")
+    e.add_argument("--box-guidance", type=float, default=1.0,
+                   help="classifier-free guidance on the grasp box (RoboGrasp): 1 samples "
+                   "as trained (default), 0 as without a box, > 1 leans harder on it")
     e.add_argument("--out", type=Path, default=None, help="also write the JSON report here")
     e.add_argument("--json", action="store_true", help="print a final JSON line")
     e.set_defaults(handler=_cmd_eval)

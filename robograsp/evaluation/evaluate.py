@@ -57,6 +57,7 @@ class EvalConfig:
     inference_steps: int | None = None  # DDIM steps at act() (default: the checkpoint's)
     action_steps: int | None = None  # actions executed per chunk (default: the checkpoint's)
     gripper: str = "latch"  # the run-time gripper rule (robograsp/actions.py), or "raw"
+    box_guidance: float = 1.0  # classifier-free guidance on the box (Policy); 1 = none
     placements: str = "seen"  # PLACEMENT_SPLITS
     scene: SceneConfig = field(default_factory=SceneConfig)
 
@@ -121,6 +122,7 @@ class EvalResult:
     wall_s: float = 0.0
     placements: str = "seen"
     gripper: str = "latch"  # the run-time gripper rule the rollouts executed
+    box_guidance: float = 1.0  # classifier-free guidance on the box the rollouts sampled with
 
     def total(self) -> TargetReport:
         t = TargetReport()
@@ -140,7 +142,8 @@ class EvalResult:
         total = self.total()
         return {"checkpoint": self.checkpoint, "policy": self.policy, "task": self.task,
                 "seed": self.seed, "placements": self.placements,
-                "box_source": self.box_source, "gripper": self.gripper, "tsr": total.tsr,
+                "box_source": self.box_source, "gripper": self.gripper,
+                "box_guidance": self.box_guidance, "tsr": total.tsr,
                 "gsr": total.gsr, "episodes": total.episodes, "errors": total.errors,
                 "per_target": {k: v.to_json() for k, v in self.per_target.items()},
                 "rollouts": self.rollouts, "wall_s": self.wall_s}
@@ -164,7 +167,8 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
     t0 = time.perf_counter()
     policy = policy or Policy.load(cfg.checkpoint, device=cfg.device,
                                    num_inference_steps=cfg.inference_steps,
-                                   action_steps=cfg.action_steps, gripper=cfg.gripper)
+                                   action_steps=cfg.action_steps, gripper=cfg.gripper,
+                                   box_guidance=cfg.box_guidance)
     task = get_task(cfg.task)
     if tuple(policy.action_layout) != task.action_layout:
         raise ConfigError(f"{cfg.checkpoint}: action layout {list(policy.action_layout)}; "
@@ -183,7 +187,8 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
     ik = IKController(robot)
     show = sys.stderr.isatty() if progress is None else progress
     result = EvalResult(str(cfg.checkpoint), policy.kind, task.name, cfg.seed, "",
-                        placements=cfg.placements, gripper=getattr(policy, "gripper_mode", "raw"))
+                        placements=cfg.placements, gripper=getattr(policy, "gripper_mode", "raw"),
+                        box_guidance=getattr(policy, "box_guidance", 1.0))
     bar = tqdm(range(cfg.episodes), desc=f"eval {policy.kind} {task.name}", unit="ep",
                disable=not show)
     for i in bar:

@@ -71,17 +71,33 @@ class DiffusionPolicyModel(nn.Module):
         return torch.stack(steps, dim=2).flatten(1, 2)
 
     @torch.no_grad()
-    def sample_tokens(self, tokens: torch.Tensor,
-                      generator: torch.Generator | None = None) -> torch.Tensor:
-        """DDIM-sample (B, H, A) normalised actions conditioned on encoded observations."""
+    def sample_tokens(self, tokens: torch.Tensor, generator: torch.Generator | None = None,
+                      unconditional: torch.Tensor | None = None,
+                      guidance: float = 1.0) -> torch.Tensor:
+        """DDIM-sample (B, H, A) normalised actions conditioned on encoded observations.
+
+        With `unconditional` (the same steps encoded with "no box") and a `guidance` weight
+        w, each denoising step uses classifier-free guidance on the box: eps_none +
+        w (eps_box - eps_none). w = 1 is the plain conditional sample (and `unconditional`
+        is then not used), w = 0 the policy without its box, w > 1 leans harder on the box.
+        The unconditional model is the one box dropout trained."""
         b = tokens.shape[0]
         x = torch.randn((b, self.cfg.horizon, self.action_dim), generator=generator,
                         device=tokens.device, dtype=tokens.dtype)
+        guided = unconditional is not None and guidance != 1.0
+        if guided:
+            assert unconditional is not None and unconditional.shape == tokens.shape
+            both = torch.cat([tokens, unconditional])  # one noise-net call for the two
         # A scheduler per call: DDIMScheduler keeps the inference timesteps as state.
         scheduler = make_scheduler(self.cfg)
         scheduler.set_timesteps(self.cfg.num_inference_steps, device=tokens.device)
         for t in scheduler.timesteps:
-            eps = self.noise_net(x, t.expand(b), tokens)
+            if guided:
+                eps_box, eps_none = self.noise_net(torch.cat([x, x]), t.expand(2 * b),
+                                                   both).chunk(2)
+                eps = eps_none + guidance * (eps_box - eps_none)
+            else:
+                eps = self.noise_net(x, t.expand(b), tokens)
             x = scheduler.step(eps, t, x, generator=generator).prev_sample
         return x
 

@@ -13,6 +13,8 @@ base frame and the gripper command in [0, 1].
 
 from __future__ import annotations
 
+import math
+
 from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -47,9 +49,16 @@ class Policy:
     def __init__(self, state: dict, device: str | torch.device = "cpu",
                  seed: int = 0, num_inference_steps: int | None = None,
                  action_steps: int | None = None, gripper: str = "latch",
-                 encode_on_observe: bool = False) -> None:
+                 encode_on_observe: bool = False, box_guidance: float = 1.0) -> None:
         """gripper: "latch" (the gripper command made decisive: robograsp/actions.py
         GripperLatch, the default) or "raw" (the model's command as predicted).
+
+        box_guidance: classifier-free guidance on the grasp box (RoboGrasp only): 1 (the
+        default) samples as trained, 0 as if there were no box, above 1 leans harder on the
+        box (each plan then runs the noise net on twice the batch, and each step is encoded
+        with and without its box). Its unconditional half is what box dropout trained: a
+        policy trained with box_dropout 0, or on prompted episodes only (a prompt is never
+        dropped), has no unconditional model to guide from.
 
         Each observation step is encoded once, by itself, and its tokens are kept with the
         history, so planning encodes only the steps it has not seen. encode_on_observe:
@@ -91,6 +100,12 @@ class Policy:
         self._per_step = hasattr(self.model, "join_steps") and hasattr(self.model,
                                                                         "sample_tokens")
         self.encode_on_observe = encode_on_observe and self._per_step
+        if not math.isfinite(box_guidance) or box_guidance < 0:
+            raise ConfigError(f"box guidance must be a number >= 0, got {box_guidance}")
+        if box_guidance != 1.0 and not (self.config.use_grasp_box and self._per_step):
+            raise ConfigError(f"box guidance {box_guidance}: policy {where} "
+                              f"({self.config.policy}) takes no grasp box to guide on")
+        self.box_guidance = float(box_guidance)
         self._history: deque[dict] = deque(maxlen=self.config.n_obs_steps)
         self._generator = torch.Generator(self.device)
         self.reset()
@@ -100,9 +115,10 @@ class Policy:
              expect_policy: str | None = None, seed: int = 0,
              num_inference_steps: int | None = None,
              action_steps: int | None = None, gripper: str = "latch",
-             encode_on_observe: bool = False) -> Policy:
+             encode_on_observe: bool = False, box_guidance: float = 1.0) -> Policy:
         return cls(checkpoint.load(path, expect_policy, map_location=device), device, seed,
-                   num_inference_steps, action_steps, gripper, encode_on_observe)
+                   num_inference_steps, action_steps, gripper, encode_on_observe,
+                   box_guidance)
 
     @property
     def kind(self) -> str:
@@ -174,7 +190,13 @@ class Policy:
     def predict_horizon(self) -> np.ndarray:
         """The whole predicted horizon (H, A) for the current history (for plotting)."""
         hist = list(self._history)
-        if self._per_step:
+        if self._per_step and self.box_guidance != 1.0:
+            steps = [self._step_tokens(h) for h in hist]  # (2, ...): with, without the box
+            tokens = self.model.join_steps([t[:1] for t in steps])
+            unconditional = self.model.join_steps([t[1:] for t in steps])
+            actions = self.model.sample_tokens(tokens, self._generator, unconditional,
+                                               self.box_guidance)[0]
+        elif self._per_step:
             tokens = self.model.join_steps([self._step_tokens(h) for h in hist])
             actions = self.model.sample_tokens(tokens, self._generator)[0]
         else:
@@ -198,5 +220,11 @@ class Policy:
         """One step's tokens, encoded on first use and kept in the step (the first
         observation of a rollout pads the history several times: encoded once)."""
         if "tokens" not in step:
-            step["tokens"] = self.model.encode(self._batch([step]))
+            batch = self._batch([step])
+            if self.box_guidance != 1.0:  # and "no box" beside it, in one encoder call
+                batch = {"images": {c: v.expand(2, *v.shape[1:]) for c, v in
+                                    batch["images"].items()},
+                         "low_dim": batch["low_dim"].expand(2, *batch["low_dim"].shape[1:]),
+                         "box": torch.cat([batch["box"], torch.zeros_like(batch["box"])])}
+            step["tokens"] = self.model.encode(batch)
         return step["tokens"]

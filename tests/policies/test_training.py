@@ -347,3 +347,36 @@ def test_torchrun_trains_on_two_processes(pick_big_episodes: Path, tmp_path: Pat
     assert json.loads(lines[0])["world_size"] == 2
     assert json.loads((out / "config.json").read_text())["world_size"] == 2
     assert Policy.load(out).step == 4
+
+
+def test_box_guidance_runs_from_no_box_through_the_box_to_beyond_it(
+        two_demo_policy, tmp_path: Path) -> None:
+    """Classifier-free guidance on the box: weight 0 plans as the same policy fed "no box",
+    weight 1 is the plain plan, weight 3 moves the plan further from the no-box one than
+    the plain plan is (in the box's direction); DP has no box to guide on, and a negative
+    weight is refused."""
+    ckpt = two_demo_policy["checkpoint"]
+    with EpisodeReader(sorted(two_demo_policy["episodes"].glob("*.hdf5"))[0]) as ep:
+        obs = PolicyObservation({c: ep.image(c, 0) for c in ep.camera_names},
+                                ep.array(schema.EE_POSE)[0], 0.0, ep.array(schema.GRASP_BOX)[0])
+
+    def horizon(weight: float, box: np.ndarray | None) -> np.ndarray:
+        policy = Policy.load(ckpt, box_guidance=weight)
+        policy.reset(seed=5)
+        policy.observe(replace(obs, grasp_box=box))
+        return policy.predict_horizon()
+
+    box = obs.grasp_box
+    plain, none = horizon(1.0, box), horizon(1.0, None)
+    assert np.abs(plain - none).max() > 1e-3, "the box changes nothing: nothing to guide"
+    np.testing.assert_allclose(horizon(0.0, box), none, atol=1e-4)
+    strong = horizon(3.0, box)
+    assert np.linalg.norm(strong - none) > 1.5 * np.linalg.norm(plain - none), (
+        np.linalg.norm(strong - none), np.linalg.norm(plain - none))
+
+    cfg, tcfg = _quick("dp", steps=1)
+    dp = train_policy([two_demo_policy["episodes"]], cfg, tcfg, tmp_path / "dp", progress=False)
+    with pytest.raises(ConfigError, match="takes no grasp box to guide on"):
+        Policy.load(dp.checkpoint, box_guidance=2.0)
+    with pytest.raises(ConfigError, match="box guidance must be a number >= 0"):
+        Policy.load(ckpt, box_guidance=-1.0)
