@@ -16,6 +16,10 @@ import pytest
 from tests.required import missing
 
 CHROMIUM = Path("/usr/bin/chromium")
+# Playwright waits 30 s by default for an element or a navigation. On a 2-core machine
+# under load (a load average of 12) a dashboard click once waited longer than that for the
+# page to settle; a broken page still fails, a minute later.
+PAGE_TIMEOUT_MS = 60_000
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
                  "--enable-unsafe-swiftshader", "--disable-background-networking"]
 
@@ -30,6 +34,14 @@ def browser() -> Iterator[Any]:
         missing(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
     with sync_api.sync_playwright() as pw:
         b = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
+        real_new_context = b.new_context
+
+        def new_context(*args: Any, **kwargs: Any) -> Any:
+            context = real_new_context(*args, **kwargs)
+            context.set_default_timeout(PAGE_TIMEOUT_MS)
+            return context
+
+        b.new_context = new_context  # every test's pages get the longer default
         try:
             yield b
         finally:

@@ -187,7 +187,9 @@ def summarise(cfg: SoakConfig, soak: Soak, out: Path) -> dict[str, Any]:
             stamps = r.array(schema.TIMESTAMPS)
             episodes.append({"file": path.name, "frames": len(r),
                              "dropped": int(r.meta.extras.get("dropped_frames", 0)),
-                             "seconds": float(stamps[-1]) if len(stamps) else 0.0})
+                             "seconds": float(stamps[-1]) if len(stamps) else 0.0,
+                             "max_gap_s": float(np.diff(stamps).max()) if len(stamps) > 1
+                             else 0.0})
     samples = soak.samples
     settled = [s for s in samples if s["t"] >= min(cfg.warmup_seconds,
                                                    0.3 * cfg.minutes * 60.0)]
