@@ -36,17 +36,27 @@ def test_pose_stream_crosses_the_bus_validated() -> None:
             pub(xr_frame(seq, [0.1, 1.2, -0.3], squeeze=1.0))
             seq += 1
             time.sleep(0.02)
-        time.sleep(0.1)  # the last of those in flight
-        first = remote.frames
+        # The pose stream is newest-wins (a congested publisher drops frames rather than
+        # queue them: a burst sent to a starved 2-core machine arrived 2 of 10), so frames
+        # go at the headset's pace and the newest must be the last one sent.
         for i in range(10):
             pub(xr_frame(seq + i, [0.1, 1.2, -0.3], squeeze=1.0))
-        pub("not json")
-        pub(xr_frame(seq + 10, [float("nan"), 1.2, -0.3]))
+            time.sleep(0.02)
         deadline = time.monotonic() + 5.0
-        while remote.frames < first + 10 or sub.rejected < 2:
-            assert time.monotonic() < deadline, (remote.frames - first, sub.rejected)
+        while remote.latest() is None or remote.latest().frame.seq != seq + 9:
+            assert time.monotonic() < deadline, (remote.latest(), sub.rejected)
             time.sleep(0.01)
-        assert remote.latest().frame.seq == seq + 9 and sub.rejected == 2
+        valid = remote.frames
+        # Each kind of bad frame, sent until the subscriber has rejected it (a dropped one
+        # proves nothing): none may reach the input.
+        for bad in ("not json", xr_frame(seq + 10, [float("nan"), 1.2, -0.3])):
+            time.sleep(0.3)  # copies of the previous kind still in flight land first
+            wanted, deadline = sub.rejected + 1, time.monotonic() + 5.0
+            while sub.rejected < wanted:
+                assert time.monotonic() < deadline, (bad, sub.rejected)
+                pub(bad)
+                time.sleep(0.05)
+        assert remote.frames == valid and remote.latest().frame.seq == seq + 9
         assert local.frames == 0 and echo.rejected == 0
         sub.close(), echo.close(), pub.close()
     finally:
