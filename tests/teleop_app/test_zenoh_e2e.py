@@ -99,7 +99,8 @@ async def _engage_and_move(hs: Headset, p0: list[float], dz: float) -> list[floa
 @pytest.mark.slow
 def test_arm_and_camera_nodes_across_processes(rig: tuple[TeleopApp, Nodes]) -> None:
     app, nodes = rig
-    assert not app.status()["arm_connected"]
+    # The nodes start before the app; which is up first is the machine's business (on a
+    # loaded one the arm node was already connected here), so the test waits for it.
     wait_for(lambda: app.robot.ready, START_TIMEOUT, "the arm node")
     wait_for(lambda: all(n["ready"] for k, n in app.status()["nodes"].items()
                          if k.startswith("camera/")), START_TIMEOUT, "both camera nodes")
