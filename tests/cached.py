@@ -7,6 +7,7 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,11 @@ def cached_build(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPa
     with (folder / ".lock").open("w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # held until the other worker's build is saved
         if not done.is_file():
+            # What a killed build left behind goes first: collecting into a half-filled
+            # episode folder would train on more episodes than the spec says.
+            for child in folder.iterdir():
+                if child.name != ".lock":
+                    shutil.rmtree(child) if child.is_dir() else child.unlink()
             record = build(folder)
             tmp = done.with_suffix(".tmp")
             tmp.write_text(json.dumps(record))
