@@ -267,8 +267,7 @@ class EpisodeWriter:
         if (human is not None) != self._human_marks:
             raise self._fail("add_step: human must be given exactly when the writer was "
                              "opened with human_marks=True")
-        if (grasp_obb is not None or object_obbs is not None) != self._obbs or (
-                self._obbs and (grasp_obb is None or object_obbs is None)):
+        if (grasp_obb is not None) != self._obbs or (object_obbs is not None) != self._obbs:
             raise self._fail("add_step: grasp_obb and object_obbs must both be given exactly "
                              "when the writer was opened with obbs=True")
         if grasp_box_pred is not None:

@@ -44,6 +44,20 @@ def project_points(points: FloatArray, intrinsics: FloatArray, cam_to_world: Flo
     return np.stack([u, v], axis=1), depth
 
 
+def _visible_pixels(points: FloatArray, intrinsics: FloatArray, cam_to_world: FloatArray,
+                    width: int, height: int
+                    ) -> tuple[FloatArray, tuple[float, float, float, float]] | None:
+    """The (N, 2) pixels of `points` and their extent clipped to the image (u0, v0, u1,
+    v1), or None where no box can be drawn from them: a point behind the camera, or a
+    clipped extent under a pixel (out of view)."""
+    pixels, depth = project_points(points, intrinsics, cam_to_world)
+    if np.any(depth <= 0):
+        return None
+    u0, v0 = np.clip(pixels.min(axis=0), 0, [width, height])
+    u1, v1 = np.clip(pixels.max(axis=0), 0, [width, height])
+    return None if u1 - u0 < 1.0 or v1 - v0 < 1.0 else (pixels, (u0, v0, u1, v1))
+
+
 def box_from_points(points: FloatArray, intrinsics: FloatArray, cam_to_world: FloatArray,
                     width: int, height: int, class_id: int) -> FloatArray:
     """The (6,) grasp box bounding the projection of `points`, clipped to the image.
@@ -51,13 +65,10 @@ def box_from_points(points: FloatArray, intrinsics: FloatArray, cam_to_world: Fl
     Confidence is 1 when the box is visible and NO_BOX when it is entirely out of view
     or any point is behind the camera.
     """
-    pixels, depth = project_points(points, intrinsics, cam_to_world)
-    if np.any(depth <= 0):
+    visible = _visible_pixels(points, intrinsics, cam_to_world, width, height)
+    if visible is None:
         return np.array(NO_BOX)
-    u0, v0 = np.clip(pixels.min(axis=0), 0, [width, height])
-    u1, v1 = np.clip(pixels.max(axis=0), 0, [width, height])
-    if u1 - u0 < 1.0 or v1 - v0 < 1.0:
-        return np.array(NO_BOX)
+    u0, v0, u1, v1 = visible[1]
     return np.array([float(class_id), (u0 + u1) / 2 / width, (v0 + v1) / 2 / height,
                      (u1 - u0) / width, (v1 - v0) / height, 1.0])
 
@@ -84,10 +95,10 @@ def obb_from_points(points: FloatArray, intrinsics: FloatArray, cam_to_world: Fl
     axis-aligned box (box_from_points) is NO_BOX, i.e. out of view or behind the camera.
     Unlike that box it is not clipped to the image: a rotated rectangle cut by the image
     edge is no rectangle."""
-    if box_from_points(points, intrinsics, cam_to_world, width, height, class_id)[5] == 0:
+    visible = _visible_pixels(points, intrinsics, cam_to_world, width, height)
+    if visible is None:
         return np.array(NO_OBB)
-    pixels, _ = project_points(points, intrinsics, cam_to_world)
-    return obb_from_pixels(pixels, width, height, class_id)
+    return obb_from_pixels(visible[0], width, height, class_id)
 
 
 def obb_corners(obb: FloatArray, width: int, height: int) -> FloatArray:
