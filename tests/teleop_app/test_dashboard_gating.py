@@ -52,7 +52,9 @@ def test_a_watcher_tab_cannot_move_the_gripper_or_change_the_task(
     assert app.seat.ignored == 2
 
     _user_sets(dash.gripper, 0.6, client_id=1)  # the operator's slider goes through
-    deadline = time.monotonic() + 1.0  # the loop commands it on its next tick
+    # The loop commands it on its next tick (ms); the bound is for a starved CI machine,
+    # where 1 s was once not enough for the loop process to be scheduled.
+    deadline = time.monotonic() + 10.0
     while app.loop.gripper != pytest.approx(0.6) and time.monotonic() < deadline:
         time.sleep(0.01)
     assert app.loop.gripper == pytest.approx(0.6)
