@@ -97,8 +97,8 @@ def box_problems(boxes: np.ndarray, n_classes: int,
 
 # An oriented box is not clipped to the image, so its centre and sides may pass the edge a
 # little; these bounds refuse only what no camera view produces (a box far off the image).
-_OBB_CENTRE = (-0.5, 1.5)
-_OBB_SIDE = (0.0, 2.0)
+_OBB_CENTRE = schema.OBB_CENTRE_BOUNDS
+_OBB_SIDE = schema.OBB_SIDE_BOUNDS
 
 
 def obb_problems(obbs: np.ndarray, n_classes: int,
@@ -148,7 +148,7 @@ def range_problems(name: str, values: np.ndarray, n_classes: int,
     """
     if name in (schema.GRASP_BOX, schema.GRASP_BOX_PRED, schema.OBJECT_BOXES):
         return box_problems(values, n_classes, dims)
-    if name in (schema.GRASP_OBB, schema.OBJECT_OBBS):
+    if name in (schema.GRASP_OBB, schema.GRASP_OBB_PRED, schema.OBJECT_OBBS):
         return obb_problems(values, n_classes, dims)
     if name == schema.GRIPPER:
         return gripper_problems(values)

@@ -39,6 +39,9 @@ attrs (file root)
 /observations/grasp_obb     float64 (T, 7) optional (version 2): the target's oriented grasp
                             box (OBB_FIELDS)
 /observations/object_obbs   float64 (T, K, 7) optional (version 2): every object's oriented box
+/observations/grasp_obb_pred float64 (T, 7) optional (version 2): an oriented detector's box
+                            per step, from `detector label` (grasp_box_pred is then the
+                            axis-aligned box around it)
 /action                     float64 (T, A) commanded action, columns per action_layout
 /action_human               float64 (T,) optional, in source="policy" episodes: 1 where the
                             operator had taken over (the step's action is human), 0 where
@@ -51,8 +54,8 @@ from __future__ import annotations
 from typing import Final
 
 FORMAT: Final = "robograsp-episode"
-# Version 2 added the optional oriented boxes (GRASP_OBB, OBJECT_OBBS); a version-1 file is
-# a version-2 file without them, so both are read.
+# Version 2 added the optional oriented boxes (GRASP_OBB, OBJECT_OBBS, GRASP_OBB_PRED); a
+# version-1 file is a version-2 file without them, so both are read.
 VERSION: Final = 2
 READABLE_VERSIONS: Final = (1, 2)
 FILE_SUFFIX: Final = ".hdf5"
@@ -71,6 +74,10 @@ NO_BOX: Final = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 # (Ultralytics' xywhr), and a confidence (0 = no box).
 OBB_FIELDS: Final = ("class_id", "cx", "cy", "w", "h", "angle", "confidence")
 NO_OBB: Final = (0.0,) * 7
+# Loose bounds of a stored oriented box, in the units above: a grasp box may reach past the
+# image's edge, but a centre outside these or a side over twice the image width is no box.
+OBB_CENTRE_BOUNDS: Final = (-0.5, 1.5)
+OBB_SIDE_BOUNDS: Final = (0.0, 2.0)
 
 REQUIRED_ATTRS: Final = (
     "format",
@@ -103,6 +110,7 @@ OBJECT_BOXES: Final = "observations/object_boxes"
 OBJECT_POSES: Final = "observations/object_poses"
 GRASP_OBB: Final = "observations/grasp_obb"  # version 2, optional
 OBJECT_OBBS: Final = "observations/object_obbs"  # version 2, optional
+GRASP_OBB_PRED: Final = "observations/grasp_obb_pred"  # version 2, optional, the detector's
 ACTION: Final = "action"
 ACTION_HUMAN: Final = "action_human"  # policy runs with take-over, optional
 TIMESTAMPS: Final = "timestamps"
@@ -136,4 +144,5 @@ OPTIONAL_STEP_ARRAYS: Final[dict[str, tuple[int | str, ...]]] = {
     ACTION_HUMAN: (),
     GRASP_OBB: (7,),
     OBJECT_OBBS: ("K", 7),
+    GRASP_OBB_PRED: (7,),
 }

@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from robograsp.data.schema import NO_BOX
+from robograsp.data.schema import NO_BOX, NO_OBB, OBB_CENTRE_BOUNDS, OBB_SIDE_BOUNDS
 from robograsp.detection.offline import load_yolo
 from robograsp.errors import ConfigError
 from robograsp.tasks.grasp_box import obb_to_box
@@ -117,8 +117,29 @@ class GraspDetector:
             rows = np.stack([b.cls.cpu().numpy().astype(np.float64), cx / width, cy / height,
                              w / width, h / width, angle,
                              b.conf.cpu().numpy().astype(np.float64)], axis=1)
+            # An oriented box is not clipped to the image as an axis-aligned one is; one
+            # far outside it (seen from an undertrained model: 5 image widths wide) is no
+            # grasp box, and stored it would make the episode fail its check.
+            lo, hi = OBB_CENTRE_BOUNDS
+            keep = ((rows[:, 1:3] >= lo) & (rows[:, 1:3] <= hi)).all(axis=1) \
+                & (rows[:, 3] <= OBB_SIDE_BOUNDS[1])
+            rows = rows[keep]
             out.append(rows[np.argsort(-rows[:, 6])])
         return out
+
+    def detect_obb(self, frames: Sequence[np.ndarray], classes: Sequence[str] | None = None
+                   ) -> np.ndarray:
+        """(B, 7): an oriented model's highest-confidence box per frame, among `classes` if
+        given; NO_OBB (confidence 0) where there is none. `detect` on the same frames gives
+        the axis-aligned boxes around these."""
+        allowed = None if classes is None else {self.class_id(c) for c in classes}
+        best = np.tile(np.asarray(NO_OBB), (len(frames), 1))
+        for i, rows in enumerate(self.detect_all_obb(frames)):
+            for row in rows:
+                if allowed is None or int(row[0]) in allowed:
+                    best[i] = row
+                    break
+        return best
 
     def detect(self, frames: Sequence[np.ndarray], classes: Sequence[str] | None = None
                ) -> np.ndarray:

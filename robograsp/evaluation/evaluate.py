@@ -176,6 +176,10 @@ def evaluate(cfg: EvalConfig, progress: bool | None = None,
     if detector is None and cfg.detector is not None and policy.config.use_grasp_box \
             and not task.prompted:
         detector = GraspDetector(cfg.detector, device=cfg.device)
+    if detector is not None and policy.config.box_angle and not detector.oriented:
+        raise ConfigError(f"{cfg.checkpoint} reads the grasp box's angle; --detector "
+                          f"{cfg.detector} predicts axis-aligned boxes (train one on "
+                          "`detector export --obb`)")
     if detector is not None:
         unknown = [t for t in ([cfg.target] if cfg.target else task.target_names)
                    if t not in detector.names]

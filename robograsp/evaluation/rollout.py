@@ -26,10 +26,12 @@ from robograsp.control.ik import IKController
 from robograsp.data.schema import NO_BOX
 from robograsp.detection.detector import GraspDetector, box_classes
 from robograsp.episode import run_episode
+from robograsp.errors import ConfigError
 from robograsp.policies.policy import Policy, PolicyObservation
 from robograsp.prompt import draw_like_an_operator
 from robograsp.sim.scene import FRONT_CAMERA
 from robograsp.sim.twin import Twin
+from robograsp.tasks.grasp_box import obb_to_box
 from robograsp.tasks.spec import LIFT_HEIGHT
 
 PROMPT_STREAM = 0x960B  # the operator's drawing has its own stream, apart from the policy's
@@ -67,6 +69,10 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
     settles, or `max_seconds` of sim time pass."""
     policy.reset(seed)
     source = box_source_for(policy, twin, detector)
+    angle = policy.config.box_angle
+    if angle and source == "detector" and detector is not None and not detector.oriented:
+        raise ConfigError(f"policy {policy.path} reads the grasp box's angle; the detector "
+                          "predicts axis-aligned boxes (train one on `detector export --obb`)")
     class_names = twin.task.class_names
     prompt: np.ndarray | None = None
     allowed = (box_classes(twin.task.prompted, twin.target, class_names, detector.names)
@@ -80,9 +86,15 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
     def act(_step: int) -> Action:
         nonlocal prompt
         images = {c: twin.render(c) for c in policy.config.cameras}
+        obb: np.ndarray | None = None  # the oriented box, for a policy that reads the angle
         if source == "detector":
             assert detector is not None
-            box = detector.detect([images[FRONT_CAMERA]], allowed)[0]
+            front = images[FRONT_CAMERA]
+            if angle:  # one forward pass: the box is the one around the oriented box
+                obb = detector.detect_obb([front], allowed)[0]
+                box = obb_to_box(obb, front.shape[1], front.shape[0])
+            else:
+                box = detector.detect([front], allowed)[0]
             box_names: tuple[str, ...] = detector.names
             result.detections += int(box[5] > 0)
         elif source == "prompt":
@@ -96,10 +108,11 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
             box, box_names = prompt, class_names
         elif source == "gt":
             box, box_names = twin.grasp_box(twin.target), class_names
+            obb = twin.grasp_obb(twin.target) if angle else None
         else:
             box, box_names = np.asarray(NO_BOX), class_names
         obs = PolicyObservation(images, twin.ee_pose().as_array(), twin.gripper_closure(),
-                                box, box_names)
+                                box, box_names, obb)
         if queue:
             policy.observe(obs)
         else:

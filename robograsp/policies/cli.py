@@ -27,6 +27,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     chosen = preset(args.preset, args.policy)
     policy_cfg = with_overrides(chosen.policy, box_source=args.box_source,
                                 box_conditioning=args.box_conditioning,
+                                box_angle=True if args.box_angle else None,
                                 num_inference_steps=args.inference_steps)
     train_cfg = with_overrides(chosen.train, steps=args.steps, batch_size=args.batch_size,
                                lr=args.lr, seed=args.seed, num_threads=args.threads,
@@ -72,6 +73,10 @@ def add_policy_commands(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--box-conditioning", choices=BOX_CONDITIONING, default=None,
                    help="how RoboGrasp reads the box: sum (the paper's, added to the "
                    "observation token; default) or token (its own token per step)")
+    t.add_argument("--box-angle", action="store_true",
+                   help="RoboGrasp also reads the grasp box's angle (wrist-yaw tasks): needs "
+                   "oriented boxes, grasp_obb (gt) or grasp_obb_pred (an oriented detector's "
+                   "labels), and the same at run time")
     t.add_argument("--inference-steps", type=int, default=None, help="DDIM steps at act()")
     t.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: cuda if any)")
     t.add_argument("--threads", type=int, default=None,

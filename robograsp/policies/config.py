@@ -41,6 +41,12 @@ class PolicyConfig:
     box_conditioning: how the box enters the model: `sum` (the paper's: projected and added
         to the step's observation token) or `token` (its own token per step beside the
         observation token; robograsp/policies/encoders.py). DP ignores it.
+    box_angle: the box features also carry the grasp box's orientation, from the oriented
+        box it came from (features.box_orientation): for wrist-yaw tasks, where the box
+        says how to turn the wrist as well as where to grasp. It needs oriented boxes
+        wherever the box comes from: `grasp_obb` (gt) or `grasp_obb_pred` (pred) in the
+        episodes, an oriented detector or the twin's ground truth at run time. A prompt is
+        drawn axis-aligned and gives orientation 0.
     """
 
     policy: str = "robograsp"
@@ -64,6 +70,7 @@ class PolicyConfig:
     box_source: str = "auto"
     box_dropout: float = 0.1
     box_conditioning: str = "sum"
+    box_angle: bool = False
     num_train_timesteps: int = 100
     num_inference_steps: int = 10
 
@@ -80,6 +87,10 @@ class PolicyConfig:
         if self.box_conditioning not in BOX_CONDITIONING:
             raise ConfigError(unknown_choice("box_conditioning", self.box_conditioning,
                                              BOX_CONDITIONING))
+        if not isinstance(self.box_angle, bool):
+            raise ConfigError(f"box_angle must be true or false, got {self.box_angle!r}")
+        if self.box_angle and not self.use_grasp_box:
+            raise ConfigError(f"box_angle: policy {self.policy!r} takes no grasp box")
         if not self.cameras:
             raise ConfigError("cameras: at least one camera is needed")
         for name, (h, w) in (("image_size", self.image_size), ("crop_size", self.crop_size)):

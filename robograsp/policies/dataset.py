@@ -54,26 +54,43 @@ class EpisodeArrays:
     path: Path
     images: dict[str, np.ndarray]  # camera -> (T, 3, h, w) uint8
     low_dim: np.ndarray  # (T, 4)
-    boxes: np.ndarray  # (T, box_feature_dim)
+    boxes: np.ndarray  # (T, 6) as loaded, (T, box_feature_dim) once the vocabulary is known
     actions: np.ndarray  # (T, A)
     prompted: bool = False  # the box is the operator's prompt: it says which object
+    obbs: np.ndarray | None = None  # (T, 7) as loaded, for a policy that reads the angle
 
     def __len__(self) -> int:
         return int(self.actions.shape[0])
 
 
-def _episode_box(reader: EpisodeReader, source: str) -> np.ndarray:
-    """The (T, 6) grasp boxes a policy trains with, per `source` (see PolicyConfig)."""
+def _episode_box(reader: EpisodeReader, source: str, angle: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The (T, 6) grasp boxes a policy trains with, per `source` (see PolicyConfig), and
+    with `angle` the (T, 7) oriented boxes they came from (else None): the detector's
+    beside its labels, the ground truth beside the ground truth, never one with the other."""
     t = len(reader)
     if reader.meta.prompt_box is not None:
-        # Prompted tasks: the operator's box is the input for the whole episode.
-        return np.tile(np.asarray(reader.meta.prompt_box, dtype=np.float64), (t, 1))
+        # Prompted tasks: the operator's box is the input for the whole episode. It is
+        # drawn axis-aligned, so it says nothing about the angle (NO_OBB: orientation 0).
+        box = np.tile(np.asarray(reader.meta.prompt_box, dtype=np.float64), (t, 1))
+        return box, np.tile(np.asarray(schema.NO_OBB), (t, 1)) if angle else None
     if source in ("pred", "auto") and reader.has(schema.GRASP_BOX_PRED):
-        return reader.array(schema.GRASP_BOX_PRED)
+        if angle and not reader.has(schema.GRASP_OBB_PRED):
+            raise EpisodeError(reader.path, f"no {schema.GRASP_OBB_PRED}: its labels come from "
+                               "an axis-aligned detector; a policy that reads the box's angle "
+                               "needs `detector label` with oriented weights (trained on "
+                               "`detector export --obb`), or box_source gt")
+        return (reader.array(schema.GRASP_BOX_PRED),
+                reader.array(schema.GRASP_OBB_PRED) if angle else None)
     if source == "pred":
         raise EpisodeError(reader.path, f"no {schema.GRASP_BOX_PRED} (run `robograsp "
                            "detector label` first, or train with box_source gt/auto)")
-    return reader.array(schema.GRASP_BOX)
+    if angle and not reader.has(schema.GRASP_OBB):
+        raise EpisodeError(reader.path, f"no {schema.GRASP_OBB} (recorded before episode "
+                           "format version 2, or without oriented boxes): a policy that "
+                           "reads the box's angle cannot train on it")
+    return (reader.array(schema.GRASP_BOX),
+            reader.array(schema.GRASP_OBB) if angle else None)
 
 
 class PolicyDataset:
@@ -116,7 +133,8 @@ class PolicyDataset:
         # that it is complete.
         for ep, (_, names) in zip(self.episodes, metas):
             index = [self.class_names.index(n) for n in names]
-            ep.boxes = box_features(ep.boxes, index, len(self.class_names))
+            ep.boxes = box_features(ep.boxes, index, len(self.class_names), ep.obbs)
+            ep.obbs = None  # folded into the features
         self.low_dim_normalizer = MinMaxNormalizer.fit(
             np.concatenate([e.low_dim for e in self.episodes]))
         self.action_normalizer = MinMaxNormalizer.fit(
@@ -147,18 +165,19 @@ class PolicyDataset:
         images = {c: np.stack([resize_image(im, self.cfg.image_size)
                                for im in reader.images(c)]) for c in self.cfg.cameras}
         actions = reader.array(schema.ACTION).astype(np.float32)
+        boxes, obbs = _episode_box(reader, self.cfg.box_source, self.cfg.box_angle)
         return EpisodeArrays(
             path=reader.path, images=images,
             low_dim=low_dim(reader.array(schema.EE_POSE), reader.array(schema.GRIPPER)),
-            boxes=_episode_box(reader, self.cfg.box_source), actions=actions,
-            prompted=reader.meta.prompt_box is not None)
+            boxes=boxes, actions=actions, prompted=reader.meta.prompt_box is not None,
+            obbs=obbs)
 
     def __len__(self) -> int:
         return int(self._index.shape[0])
 
     @property
     def box_dim(self) -> int:
-        return box_feature_dim(len(self.class_names))
+        return box_feature_dim(len(self.class_names), self.cfg.box_angle)
 
     @property
     def action_dim(self) -> int:

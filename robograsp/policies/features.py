@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import torch
 
-from robograsp.data.schema import GRASP_BOX_FIELDS
+from robograsp.data.schema import GRASP_BOX_FIELDS, OBB_FIELDS
 
 LOW_DIM_FIELDS = ("ee_x", "ee_y", "ee_z", "gripper")
 BOX_GEOMETRY = ("cx", "cy", "w", "h")
@@ -33,18 +33,46 @@ def resize_image(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return np.ascontiguousarray(rgb.transpose(2, 0, 1))
 
 
-def box_feature_dim(n_classes: int) -> int:
-    """One-hot class, cx, cy, w, h and a presence flag."""
-    return n_classes + len(BOX_GEOMETRY) + 1
+def box_feature_dim(n_classes: int, angle: bool = False) -> int:
+    """One-hot class, cx, cy, w, h and a presence flag; with `angle`, the two orientation
+    features of `box_orientation` after them."""
+    return n_classes + len(BOX_GEOMETRY) + 1 + (len(BOX_ORIENTATION) if angle else 0)
 
 
-def box_features(boxes: np.ndarray, class_index: Sequence[int], n_classes: int) -> np.ndarray:
+BOX_ORIENTATION = ("elongation_cos2a", "elongation_sin2a")
+
+
+def box_orientation(obbs: np.ndarray) -> np.ndarray:
+    """(…, 7) oriented boxes (OBB_FIELDS) -> (…, 2) float32: e·cos 2θ, e·sin 2θ, with
+    e = (w - h) / (w + h) the box's elongation.
+
+    2θ because an oriented box is the same box turned by π (the schema keeps θ in [0, π));
+    the elongation weight because a square box has no direction: its angle is whatever the
+    fit happened to give, and the feature goes to 0 smoothly as a box becomes square rather
+    than jumping between two readings of the same box. No box (confidence <= 0) is 0."""
+    obbs = np.asarray(obbs, dtype=np.float64)
+    assert obbs.shape[-1] == len(OBB_FIELDS)
+    w, h, theta = obbs[..., 3], obbs[..., 4], obbs[..., 5]
+    total = w + h
+    e = np.divide(np.abs(w - h), total, out=np.zeros_like(total), where=total > 0)
+    e = np.where(obbs[..., 6] > 0, e, 0.0)
+    return np.stack([e * np.cos(2 * theta), e * np.sin(2 * theta)], axis=-1).astype(np.float32)
+
+
+def box_features(boxes: np.ndarray, class_index: Sequence[int], n_classes: int,
+                 obbs: np.ndarray | None = None) -> np.ndarray:
     """(…, 6) grasp boxes (GRASP_BOX_FIELDS, class ids in the episode's class_names) ->
     (…, box_feature_dim) float32. `class_index[i]` is the policy vocabulary index of the
-    episode's class i. A box with confidence <= 0 ("no box") becomes all zeros."""
+    episode's class i. A box with confidence <= 0 ("no box") becomes all zeros.
+
+    obbs: (…, 7) the oriented boxes the axis-aligned ones are drawn around (an oriented
+    detector's, or the twin's), for a policy that reads the box's angle: their
+    `box_orientation` is appended (0 where a step has a box but no oriented one, e.g. an
+    operator's prompt, which is drawn axis-aligned)."""
     boxes = np.asarray(boxes, dtype=np.float64)
     assert boxes.shape[-1] == len(GRASP_BOX_FIELDS)
-    out = np.zeros((*boxes.shape[:-1], box_feature_dim(n_classes)), dtype=np.float32)
+    angle = obbs is not None
+    out = np.zeros((*boxes.shape[:-1], box_feature_dim(n_classes, angle)), dtype=np.float32)
     present = boxes[..., 5] > 0
     lut = np.asarray(class_index, dtype=np.int64)
     cls = np.clip(boxes[..., 0].round().astype(np.int64), 0, len(lut) - 1)
@@ -56,6 +84,12 @@ def box_features(boxes: np.ndarray, class_index: Sequence[int], n_classes: int) 
     geom = np.clip(boxes[..., 1:5], 0.0, 1.0).reshape(-1, 4)
     flat_out[rows, n_classes:n_classes + 4] = geom[rows]
     flat_out[rows, n_classes + 4] = 1.0
+    if obbs is not None:
+        if np.shape(obbs)[:-1] != boxes.shape[:-1]:
+            raise ValueError(f"oriented boxes {np.shape(obbs)} do not match the boxes "
+                             f"{boxes.shape}")
+        orient = box_orientation(obbs).reshape(-1, len(BOX_ORIENTATION))
+        flat_out[rows, n_classes + 5:] = orient[rows]
     return out
 
 

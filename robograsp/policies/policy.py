@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from robograsp.actions import GRIPPER_MODES, GripperLatch
-from robograsp.data.schema import NO_BOX
+from robograsp.data.schema import NO_BOX, NO_OBB, OBB_FIELDS
 from robograsp.errors import ConfigError, unknown_choice
 from robograsp.policies import checkpoint
 from robograsp.policies.config import PolicyConfig, config_from_dict
@@ -36,13 +36,16 @@ from robograsp.policies.registry import get_policy
 class PolicyObservation:
     """One step. images: camera -> (H, W, 3) uint8 RGB; ee_pose (7,) tool pose in the base
     frame; gripper: closure 0..1; grasp_box: (6,) GRASP_BOX_FIELDS with the class id in
-    `class_names` (the policy's vocabulary unless given), or None for no box."""
+    `class_names` (the policy's vocabulary unless given), or None for no box; grasp_obb:
+    (7,) OBB_FIELDS, the oriented box `grasp_box` is drawn around, for a policy that reads
+    the box's angle (`config.box_angle`; None: orientation 0, as for a prompt)."""
 
     images: dict[str, np.ndarray]
     ee_pose: np.ndarray
     gripper: float
     grasp_box: np.ndarray | None = None
     class_names: tuple[str, ...] | None = None
+    grasp_obb: np.ndarray | None = None
 
 
 class Policy:
@@ -150,9 +153,15 @@ class Policy:
             # A class this policy never saw is "no box" to it, not a random one-hot.
             box = np.array(NO_BOX) if name not in self.class_names else \
                 np.array([self.class_names.index(name), *box[1:]])
+        obb = None
+        if cfg.box_angle:  # the class comes from `box`; only the angle is read from here
+            obb = np.array(NO_OBB if obs.grasp_obb is None else obs.grasp_obb, np.float64)
+            if obb.shape != (len(OBB_FIELDS),):
+                raise ConfigError(f"grasp_obb must be ({len(OBB_FIELDS)},) {OBB_FIELDS}, "
+                                  f"got shape {obb.shape}")
         n = len(self.class_names)
         return {"images": images, "low_dim": low_dim(obs.ee_pose, obs.gripper),
-                "box": box_features(box, range(n), n)}
+                "box": box_features(box, range(n), n, obb)}
 
     def observe(self, obs: PolicyObservation) -> None:
         """Push one step into the history without planning (while a chunk executes, the

@@ -323,6 +323,22 @@ class PolicyRunner:
 
     def _box_source(self, policy: Policy, config: RunConfig,
                     detector: GraspDetector | None) -> str:
+        source = self._pick_box_source(policy, config, detector)
+        if policy.config.box_angle and source == "detector":
+            # The app's live detector gives axis-aligned boxes only (its overlay and the
+            # recorded grasp_box_pred): an angle-reading policy needs weights of its own.
+            if detector is None:
+                raise PolicyRunError(f"policy {policy.path} reads the grasp box's angle: give "
+                                     "this run oriented detector weights (the app's live "
+                                     "detector boxes are axis-aligned)")
+            if not detector.oriented:
+                raise PolicyRunError(f"policy {policy.path} reads the grasp box's angle; "
+                                     f"detector {config.detector} predicts axis-aligned boxes "
+                                     "(train one on `detector export --obb`)")
+        return source
+
+    def _pick_box_source(self, policy: Policy, config: RunConfig,
+                         detector: GraspDetector | None) -> str:
         if not policy.config.use_grasp_box:
             return "none"
         if config.box != "auto":
@@ -342,12 +358,21 @@ class PolicyRunner:
         twin = self.robot.twin
         names: tuple[str, ...] = tuple(twin.task.class_names)
         source = self.box_source
+        angle = policy.config.box_angle
         box: np.ndarray | None
+        obb: np.ndarray | None = None  # the oriented box, for a policy that reads the angle
         if source == "detector" and detector is not None:
             from robograsp.detection.detector import box_classes  # as labelling does
 
             classes = box_classes(twin.task.prompted, twin.target, names, detector.names)
-            box = detector.detect([snapshot.images[FRONT_CAMERA]], classes)[0]
+            front = snapshot.images[FRONT_CAMERA]
+            if angle:
+                from robograsp.tasks.grasp_box import obb_to_box
+
+                obb = detector.detect_obb([front], classes)[0]
+                box = obb_to_box(obb, front.shape[1], front.shape[0])
+            else:
+                box = detector.detect([front], classes)[0]
             names = detector.names
         elif source == "detector" and self.live is not None:
             box = self.live.best_box()
@@ -356,6 +381,7 @@ class PolicyRunner:
             box = np.asarray(prompt.grasp_box() if prompt is not None else NO_BOX)
         elif source == "gt":
             box = np.asarray(snapshot.grasp_box, dtype=np.float64)
+            obb = np.asarray(snapshot.grasp_obb, dtype=np.float64) if angle else None
         else:
             box = None
         self.box = np.asarray(NO_BOX if box is None else box, dtype=np.float64)
@@ -366,7 +392,7 @@ class PolicyRunner:
                                  f"does not have ({', '.join(snapshot.images)})")
         images = {c: snapshot.images[c] for c in policy.config.cameras}
         return PolicyObservation(images, np.asarray(snapshot.ee_pose), float(snapshot.gripper),
-                                 box, names)
+                                 box, names, obb)
 
     # --- status -------------------------------------------------------------------------
     def intent(self) -> np.ndarray | None:

@@ -6,6 +6,7 @@ the schema's form and the axis-aligned boxes around them to every other caller."
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import h5py
@@ -16,11 +17,16 @@ import yaml
 from robograsp.collect import CollectConfig, collect
 from robograsp.data import schema
 from robograsp.data.reader import EpisodeReader
+from robograsp.data.check import check_dataset
 from robograsp.detection.detector import GraspDetector
+from robograsp.detection.label import label_episodes, write_predictions
 from robograsp.detection.export import ExportConfig, export_yolo_dataset
 from robograsp.detection.train import DetectorTrainConfig, train_detector
 from robograsp.errors import ConfigError
-from robograsp.tasks.grasp_box import obb_corners
+from robograsp.evaluation.evaluate import EvalConfig, evaluate
+from robograsp.policies.config import preset
+from robograsp.policies.train import train_policy
+from robograsp.tasks.grasp_box import obb_corners, obb_to_box
 
 pytestmark = pytest.mark.slow
 
@@ -65,13 +71,19 @@ def test_obb_export_writes_the_episodes_rotated_boxes_as_corner_labels(
     assert checked >= 28
 
 
-def test_an_obb_model_trains_offline_and_gives_rotated_boxes(obb_dataset, turned_mugs: Path,
-                                                             tmp_path: Path) -> None:
-    cfg = DetectorTrainConfig(data=obb_dataset.data_yaml, out=tmp_path / "run", epochs=2,
-                              imgsz=96, batch=8)
+@pytest.fixture(scope="module")
+def obb_weights(obb_dataset, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An OBB YOLO11n trained 2 epochs on the turned mugs: real oriented weights for the
+    plumbing, not an accurate detector."""
+    cfg = DetectorTrainConfig(data=obb_dataset.data_yaml, out=tmp_path_factory.mktemp("obb_run"),
+                              epochs=2, imgsz=96, batch=8)
     assert cfg.model == "yolo11n-obb.yaml" and cfg.oriented
-    result = train_detector(cfg, verbose=False)
-    detector = GraspDetector(result.weights, conf=0.0001)
+    return train_detector(cfg, verbose=False).weights
+
+
+def test_an_obb_model_trains_offline_and_gives_rotated_boxes(obb_dataset, turned_mugs: Path,
+                                                             obb_weights: Path) -> None:
+    detector = GraspDetector(obb_weights, conf=0.0001)
     assert detector.oriented and detector.names == obb_dataset.names
     with EpisodeReader(sorted(turned_mugs.glob("*.hdf5"))[0]) as ep:
         frames = [ep.image("front", t) for t in (0, 10, 20)]
@@ -108,3 +120,55 @@ def test_obb_needs_version_2_episodes_and_matching_models(turned_mugs: Path, obb
                                            out=tmp_path / "r"), verbose=False)
     with pytest.raises(ConfigError, match="axis-aligned boxes"):
         GraspDetector(tiny_detector).detect_all_obb([np.zeros((96, 96, 3), np.uint8)])
+
+
+def _copy(episodes: Path, to: Path) -> Path:
+    to.mkdir()
+    for path in sorted(episodes.glob("*.hdf5")):
+        (to / path.name).write_bytes(path.read_bytes())
+    return to
+
+
+def test_labelling_with_oriented_weights_stores_the_rotated_box_beside_the_aligned_one(
+        turned_mugs: Path, obb_weights: Path, tmp_path: Path) -> None:
+    root = _copy(turned_mugs, tmp_path / "episodes")
+    result = label_episodes(root, obb_weights, conf=0.0001)
+    assert result.episodes == 4 and result.detected > 0
+    assert check_dataset(root).ok
+    for path in sorted(root.glob("*.hdf5")):
+        with EpisodeReader(path) as r:
+            boxes, obbs = r.array(schema.GRASP_BOX_PRED), r.array(schema.GRASP_OBB_PRED)
+            info = r.cameras["front"]
+            assert obbs.shape == (len(r), 7)
+            for box, obb in zip(boxes, obbs):  # the aligned label is the box around the other
+                np.testing.assert_allclose(box, obb_to_box(obb, info.width, info.height))
+            found = obbs[obbs[:, 6] > 0]  # class ids are the episode's, not the detector's
+            names = [r.meta.class_names[int(c)] for c in found[:, 0]]
+            assert set(names) <= set(GraspDetector(obb_weights).names), names
+    # Relabelling with axis-aligned weights takes the oriented labels away with the old ones:
+    # the two never come from different detectors.
+    path = sorted(root.glob("*.hdf5"))[0]
+    write_predictions(path, np.tile(np.asarray(schema.NO_BOX), (len(boxes), 1)), Path("plain.pt"))
+    with h5py.File(path, "r") as f:
+        assert schema.GRASP_BOX_PRED in f and schema.GRASP_OBB_PRED not in f
+
+
+def test_a_policy_reading_the_angle_trains_on_oriented_labels_and_runs_on_oriented_boxes(
+        turned_mugs: Path, obb_weights: Path, tiny_detector: Path, tmp_path: Path) -> None:
+    root = _copy(turned_mugs, tmp_path / "episodes")
+    label_episodes(root, obb_weights, conf=0.0001)
+    p = preset("quick", "robograsp")
+    run = train_policy(sorted(root.glob("*.hdf5")),
+                       replace(p.policy, box_angle=True, box_source="pred"),
+                       replace(p.train, steps=2, checkpoint_every=2), tmp_path / "run",
+                       progress=False)
+    cfg = EvalConfig(checkpoint=run.checkpoint, task="pick_cup_yaw", target="grey_mug",
+                     episodes=1, detector=obb_weights, max_seconds=1.0,
+                     placements="held-out")
+    # A low threshold, so this 2-epoch model's oriented boxes reach the policy.
+    result = evaluate(cfg, progress=False, detector=GraspDetector(obb_weights, conf=0.0001))
+    assert result.box_source == "detector"
+    assert result.total().episodes == 1 and result.total().errors == 0, result.rollouts
+    assert result.total().detections > 0
+    with pytest.raises(ConfigError, match="reads the grasp box's angle.*axis-aligned"):
+        evaluate(replace(cfg, detector=tiny_detector), progress=False)

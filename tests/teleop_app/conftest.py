@@ -37,9 +37,11 @@ def start_app(tmp_path: Path, dashboard: bool = False, **overrides: object) -> T
     return app
 
 
-def train_quick_policy(root: Path, task: str = "pick_big", target: str | None = None) -> Path:
+def train_quick_policy(root: Path, task: str = "pick_big", target: str | None = None,
+                       **policy: Any) -> Path:
     """A RoboGrasp policy trained for a few steps on three expert demos of `task`, in `root`
-    (it need not be good: the tests using it are about what a policy run looks like)."""
+    (it need not be good: the tests using it are about what a policy run looks like);
+    `policy`: PolicyConfig fields to change from the quick preset's."""
     from dataclasses import replace
 
     from robograsp.collect import CollectConfig, collect
@@ -49,7 +51,7 @@ def train_quick_policy(root: Path, task: str = "pick_big", target: str | None = 
     collect(CollectConfig(task=task, target=target, episodes=3, out=root / "episodes", seed=3),
             progress=False)
     p = preset("quick", "robograsp")
-    train_policy([root / "episodes"], p.policy,
+    train_policy([root / "episodes"], replace(p.policy, **policy),
                  replace(p.train, steps=12, checkpoint_every=12, num_threads=1),
                  root / "run", progress=False)
     return root / "run"

@@ -279,10 +279,17 @@ def test_in_a_wrist_yaw_task_the_policy_turns_the_wrist_and_a_top_down_one_is_re
             return wrist_yaw(app.loop.commanded.quat, down)
 
         assert abs(turn()) < 1e-6  # the app starts top-down
-        yaw_run = train_quick_policy(tmp_path / "yaw", task="pick_cup_yaw", target="grey_mug")
+        # It also reads the box's angle: the twin's oriented box reaches it in the app.
+        yaw_run = train_quick_policy(tmp_path / "yaw", task="pick_cup_yaw", target="grey_mug",
+                                     box_angle=True)
         app.runner.start(RunConfig(yaw_run, record=True))
         wait_for(lambda: app.runner.policy_steps >= 15, 60.0, "15 policy steps")
         assert app.runner.intent() is not None and app.runner.intent().shape[1] == 4
+        policy = app.runner.policy
+        assert policy is not None and app.runner.box_source == "gt"
+        seen = policy._history[-1]["box"]  # noqa: SLF001 - the features it planned from
+        n = len(policy.class_names)
+        assert np.abs(seen[n + 5:]).max() > 0.05, seen  # the turned mug's box is turned
         path = app.runner.stop()
 
         # A plan turned 0.5 rad: the commanded target turns to it, within the rate limit.
