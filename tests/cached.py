@@ -59,4 +59,20 @@ def cached_build(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPa
             tmp = done.with_suffix(".tmp")
             tmp.write_text(json.dumps(record))
             tmp.replace(done)  # a build killed half-way leaves no result.json: it reruns
+            _prune(folder, name)
     return folder, json.loads(done.read_text())
+
+
+def _prune(keep: Path, name: str) -> None:
+    """Remove the builds of `name` under other keys (older code or spec: tens of MB each,
+    one more per change to the code they depend on), except one whose lock is held (a
+    build running in another session of this checkout)."""
+    for other in keep.parent.glob(f"{name}-*"):
+        if other == keep or not other.is_dir():
+            continue
+        with (other / ".lock").open("w") as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                continue
+            shutil.rmtree(other, ignore_errors=True)

@@ -53,21 +53,42 @@ def rg6_ik(rg6: RobotSpec) -> IKController:
     return IKController(rg6)
 
 
+# The source a trained detector fixture depends on: a change here rebuilds it.
+_DETECTOR_CODE = ("robograsp/detection", "robograsp/tasks", "robograsp/sim",
+                  "robograsp/experts", "robograsp/control", "robograsp/data",
+                  "robograsp/collect.py", "robograsp/actions.py", "robograsp/geometry.py",
+                  "robograsp/episode.py")
+
+# Real weights for plumbing tests, not an accurate detector: five test files use them, so
+# both xdist workers would each train it; built once into the pytest cache instead.
+TINY_DETECTOR = {"task": "pick_goods", "episodes": 5, "seed": 11, "frames": 30,
+                 "val_fraction": 0.4, "epochs": 2, "imgsz": 96, "batch": 8}
+
+
 @pytest.fixture(scope="session")
-def tiny_detector(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Weights of a YOLO11n trained for 2 epochs on 5 PickGoods episodes: real weights for
-    plumbing tests, not an accurate detector."""
+def tiny_detector(request: pytest.FixtureRequest,
+                  tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Weights of a YOLO11n trained for 2 epochs on 5 PickGoods episodes, in
+    `run/weights/best.pt` of a folder that also holds its `episodes` and `yolo` dataset
+    (tests read those; none may change them: the folder is shared through the cache)."""
     from robograsp.collect import CollectConfig, collect
     from robograsp.detection.export import ExportConfig, export_yolo_dataset
     from robograsp.detection.train import DetectorTrainConfig, train_detector
 
-    root = tmp_path_factory.mktemp("tiny_detector")
-    collect(CollectConfig(task="pick_goods", episodes=5, out=root / "episodes", seed=11),
-            progress=False)
-    data = export_yolo_dataset(ExportConfig(dirs=(root / "episodes",), out=root / "yolo",
-                                            frames=30, val_fraction=0.4)).data_yaml
-    return train_detector(DetectorTrainConfig(data=data, out=root / "run", epochs=2,
-                                              imgsz=96, batch=8), verbose=False).weights
+    def build(folder: Path) -> dict[str, object]:
+        c = TINY_DETECTOR
+        collect(CollectConfig(task=c["task"], episodes=c["episodes"], out=folder / "episodes",
+                              seed=c["seed"]), progress=False)
+        data = export_yolo_dataset(ExportConfig(
+            dirs=(folder / "episodes",), out=folder / "yolo", frames=c["frames"],
+            val_fraction=c["val_fraction"])).data_yaml
+        train_detector(DetectorTrainConfig(data=data, out=folder / "run", epochs=c["epochs"],
+                                           imgsz=c["imgsz"], batch=c["batch"]), verbose=False)
+        return {"config": c}
+
+    folder, _ = cached_build(request, tmp_path_factory, "tiny_detector", TINY_DETECTOR,
+                             _DETECTOR_CODE, build)
+    return folder / "run" / "weights" / "best.pt"
 
 
 # What a detector that is "trained long enough" is trained on and how: a fresh clone (CI)
@@ -77,10 +98,6 @@ def tiny_detector(tmp_path_factory: pytest.TempPathFactory) -> Path:
 # 20-episode model found the block in 46 and this one in 59.
 FOUND_DETECTOR = {"task": "pick_big", "episodes": 30, "seed": 11, "frames": 360,
                   "val_fraction": 0.25, "epochs": 16, "imgsz": 128, "batch": 8}
-_FOUND_DETECTOR_CODE = ("robograsp/detection", "robograsp/tasks", "robograsp/sim",
-                        "robograsp/experts", "robograsp/control", "robograsp/data",
-                        "robograsp/collect.py", "robograsp/actions.py", "robograsp/geometry.py",
-                        "robograsp/episode.py")
 
 
 @pytest.fixture(scope="session")
@@ -107,6 +124,6 @@ def found_detector(request: pytest.FixtureRequest,
         return {**result.to_json(), "config": c}
 
     folder, out = cached_build(request, tmp_path_factory, "found_detector", FOUND_DETECTOR,
-                               _FOUND_DETECTOR_CODE, build)
+                               _DETECTOR_CODE, build)
     out["weights"] = folder / "run" / "weights" / "best.pt"  # where this checkout keeps it
     return out

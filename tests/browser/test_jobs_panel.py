@@ -42,24 +42,31 @@ def test_train_and_cancel_from_the_jobs_panel(teleop_app: Any, browser: Any) -> 
         page.get_by_text("Jobs", exact=True).first.click()  # the folder starts collapsed
         launch = page.get_by_role("button", name="Launch job")
         launch.wait_for(state="visible", timeout=30_000)
-        panel.extra.value = "--steps 20 --threads 1"
-        page.wait_for_timeout(300)  # the value reaches the page before the click
-        launch.click()
-        job = _wait(lambda: app.jobs.list() and app.jobs.list()[0], 10, "a job to be queued")
-        assert job.command[:6] == ["train", "--policy", "robograsp", "--data",
-                                   str(app.cfg.out), "--preset"]
-        done = _wait(lambda: (j := app.jobs.get(job.id)).state in ("done", "failed") and j,
-                     240, "the quick training job to finish")
-        assert done.state == "done" and done.progress == 1.0, app.jobs.log_tail(job.id)
-        page.get_by_text("done 100%").first.wait_for(state="visible", timeout=10_000)
-        page.get_by_role("cell", name=job.id).wait_for(state="visible", timeout=10_000)
-        page.get_by_text("loss", exact=False).first.wait_for(timeout=5_000)
+        # A job to its end once, on loopback; behind the token the same panel only has to
+        # start and cancel one (what differs there is the page's connection, not the jobs).
+        finish = not app.cfg.token
+        if finish:
+            panel.extra.value = "--steps 20 --threads 1"
+            page.wait_for_timeout(300)  # the value reaches the page before the click
+            launch.click()
+            job = _wait(lambda: app.jobs.list() and app.jobs.list()[0], 10,
+                        "a job to be queued")
+            assert job.command[:6] == ["train", "--policy", "robograsp", "--data",
+                                       str(app.cfg.out), "--preset"]
+            done = _wait(lambda: (j := app.jobs.get(job.id)).state in ("done", "failed") and j,
+                         240, "the quick training job to finish")
+            assert done.state == "done" and done.progress == 1.0, app.jobs.log_tail(job.id)
+            page.get_by_text("done 100%").first.wait_for(state="visible", timeout=10_000)
+            page.get_by_role("cell", name=job.id).wait_for(state="visible", timeout=10_000)
+            page.get_by_text("loss", exact=False).first.wait_for(timeout=5_000)
 
         panel.extra.value = "--steps 100000 --threads 1"
         page.wait_for_timeout(300)
         launch.click()
-        second = _wait(lambda: len(app.jobs.list()) == 2 and app.jobs.list()[0], 10,
+        second = _wait(lambda: len(app.jobs.list()) == 1 + finish and app.jobs.list()[0], 10,
                        "a second job")
+        assert second.command[:6] == ["train", "--policy", "robograsp", "--data",
+                                      str(app.cfg.out), "--preset"]
         running = _wait(lambda: (j := app.jobs.get(second.id)).state == "running"
                         and j.progress > 0 and j, 120, "the second job to train")
         page.get_by_role("button", name="Cancel job").click()

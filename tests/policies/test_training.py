@@ -163,8 +163,10 @@ def test_overfitting_two_turned_mugs_reproduces_the_wrist_yaw(turned_mug_episode
     """The yaw action `[x, y, z, yaw, gripper]`: trained on two demos of the same mug at the
     same spot turned opposite ways, the policy turns the wrist the way each demo did. Its
     state carries no yaw, so it can read the way only from the images."""
-    cfg, tcfg = _quick(steps=600, batch_size=32, lr=3e-3, log_every=50,
-                       checkpoint_every=600)
+    # 400 steps (measured: 98.9 % on the right side, median yaw error 0.079 rad; 600 steps
+    # gave 98.9 % and 0.054 in 27 s more, 300 steps 93 % and 0.13).
+    cfg, tcfg = _quick(steps=400, batch_size=32, lr=3e-3, log_every=50,
+                       checkpoint_every=400)
     cfg = replace(cfg, box_dropout=0.0)
     result = train_policy([turned_mug_episodes], cfg, tcfg, tmp_path / "run", progress=False)
     policy = Policy.load(result.checkpoint)
@@ -243,13 +245,17 @@ def test_bf16_channels_last_learns_as_fp32_does(pick_big_episodes: Path,
     fp32 = train_policy([pick_big_episodes], cfg, tcfg, tmp_path / "fp32", progress=False)
     fast_cfg = replace(tcfg, precision="bf16", channels_last=True)
     fast = train_policy([pick_big_episodes], cfg, fast_cfg, tmp_path / "bf16", progress=False)
-    again = train_policy([pick_big_episodes], cfg, fast_cfg, tmp_path / "bf16b",
-                         progress=False)
     l32 = [m["loss"] for m in read_metrics(fp32.run_dir)]
     l16 = [m["loss"] for m in read_metrics(fast.run_dir)]
     assert l16[-1] < 0.7 * l16[0], l16
     assert abs(l16[-1] - l32[-1]) < 0.1 * l32[-1], (l16, l32)  # measured: 0.3083 vs 0.3082
-    assert [m["loss"] for m in read_metrics(again.run_dir)] == l16
+    # Repeatable: two short bf16 runs log the same losses, step for step (a third 60-step
+    # run only made the test a third longer).
+    short = replace(fast_cfg, steps=10, log_every=1, checkpoint_every=10)
+    once, twice = (train_policy([pick_big_episodes], cfg, short, tmp_path / name,
+                                progress=False) for name in ("bf16a", "bf16b"))
+    assert [m["loss"] for m in read_metrics(once.run_dir)] == \
+        [m["loss"] for m in read_metrics(twice.run_dir)]
     state = checkpoint.load(fast.checkpoint)
     assert all(v.dtype == torch.float32 for v in state["ema"]["model"].values()
                if v.is_floating_point())
