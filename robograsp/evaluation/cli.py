@@ -42,6 +42,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         preset = replace(preset, parallel=args.parallel)
     if args.box_conditioning is not None:
         preset = replace(preset, box_conditioning=args.box_conditioning)
+    if args.box_angle:
+        preset = replace(preset, box_angle=True)
     report = Pipeline(args.out, preset, tuple(args.tasks)).run()
     print(report)
     return 0
@@ -93,4 +95,7 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--box-conditioning", choices=BOX_CONDITIONING, default=None,
                    help="how RoboGrasp reads its box (train --box-conditioning; default: "
                    "the preset's)")
+    r.add_argument("--box-angle", action="store_true",
+                   help="on wrist-yaw tasks (pick_cup_yaw) RoboGrasp also reads the box's "
+                   "angle (train --box-angle), from an oriented detector (export --obb)")
     r.set_defaults(handler=_cmd_reproduce)

@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from robograsp.collect import CollectConfig, collect
-from robograsp.errors import RoboGraspError
+from robograsp.errors import ConfigError, RoboGraspError
 from robograsp.evaluation.reproduce_plan import (
     MODELS,
     TASKS,
@@ -61,6 +61,32 @@ class Pipeline:
         self.out = Path(self.out).resolve()
         (self.out / "stages").mkdir(parents=True, exist_ok=True)
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
+        self._check_preset()
+
+    def _check_preset(self) -> None:
+        """A folder is resumed only with the preset it started with: its finished stages
+        are reused as they are, so a changed setting would mix two pipelines in one table.
+        `parallel` is free (it changes the wall time, not the results)."""
+        path = self.out / "preset.json"
+        mine = {k: v for k, v in json.loads(json.dumps(asdict(self.preset))).items()
+                if k != "parallel"}
+        if not path.exists():
+            if any((self.out / "stages").iterdir()):
+                return  # a folder from before this record: nothing to hold it to
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(mine, indent=2))
+            os.replace(tmp, path)
+            return
+        try:
+            theirs = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ConfigError(f"{path}: unreadable ({exc}); it records the preset this "
+                              "folder was started with") from exc
+        changed = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+        if changed:
+            detail = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in changed)
+            raise ConfigError(f"{self.out} was started with another preset ({detail}); "
+                              "resume it with the same options, or use a new --out")
 
     # --- stage bookkeeping --------------------------------------------------------------
     def _record_path(self, stage: str) -> Path:
@@ -123,7 +149,8 @@ class Pipeline:
         shutil.rmtree(root / "yolo", ignore_errors=True)  # frames of an interrupted attempt
         export = export_yolo_dataset(ExportConfig(dirs=(self.episodes_dir(task),),
                                                   out=root / "yolo",
-                                                  frames=self.preset.detector_frames))
+                                                  frames=self.preset.detector_frames,
+                                                  obb=self.preset.reads_angle(task)))
         overrides = {k: v for k, v in (("epochs", self.preset.detector_epochs_for(task)),
                                        ("imgsz", self.preset.detector_imgsz)) if v is not None}
         self.log(f"[reproduce] detector {task}: {export.train_frames} train / "
@@ -187,24 +214,32 @@ class Pipeline:
             raise StageError("stage(s) failed: " + "; ".join(failures))
         return records
 
+    def train_args(self, task: str, model: str, seed: int) -> list[str]:
+        """The `robograsp train` command line of one model and seed on `task`."""
+        run = self.run_dir(task, model, seed)
+        args = ["train", "--policy", model, "--data", str(self.episodes_dir(task)),
+                "--preset", self.preset.policy_preset, "--out", str(run),
+                "--threads", "1", "--seed", str(seed),
+                "--precision", self.preset.precision, "--json"]
+        if self.preset.channels_last:
+            args.append("--channels-last")
+        if model == "robograsp":
+            args += ["--box-conditioning", self.preset.box_conditioning]
+            if self.preset.reads_angle(task):
+                args.append("--box-angle")
+        if self.preset.policy_steps is not None:
+            args += ["--steps", str(self.preset.policy_steps)]
+        if run.exists() and (run / "checkpoints" / "last.pt").exists():
+            args.append("--resume")
+        return args
+
     def train_stage(self, task: str) -> dict:
         jobs = []
         # Seed by seed, so DP and RoboGrasp of one seed train side by side.
         for seed in range(self.preset.train_seeds):
             for model in MODELS:
                 run = self.run_dir(task, model, seed)
-                args = ["train", "--policy", model, "--data", str(self.episodes_dir(task)),
-                        "--preset", self.preset.policy_preset, "--out", str(run),
-                        "--threads", "1", "--seed", str(seed),
-                        "--precision", self.preset.precision, "--json"]
-                if self.preset.channels_last:
-                    args.append("--channels-last")
-                if model == "robograsp":
-                    args += ["--box-conditioning", self.preset.box_conditioning]
-                if self.preset.policy_steps is not None:
-                    args += ["--steps", str(self.preset.policy_steps)]
-                if run.exists() and (run / "checkpoints" / "last.pt").exists():
-                    args.append("--resume")
+                args = self.train_args(task, model, seed)
                 jobs.append((f"train/{task}/{model}/seed{seed}", args,
                              [run / "checkpoints" / "last.pt"],
                              {"run_dir": str(run), "seed": seed}))

@@ -47,7 +47,10 @@ class ReproducePreset:
     eval_held_out: rollouts per target and training seed on each placement split (the
     runs of seed k meet the placements of evaluation seed 1000 + k, DP and RoboGrasp the
     same ones); parallel: how many train / eval subprocesses run at once (1 torch thread
-    each); box_conditioning: RoboGrasp's `train --box-conditioning` (sum: the paper's)."""
+    each); box_conditioning: RoboGrasp's `train --box-conditioning` (sum: the paper's);
+    box_angle: on wrist-yaw tasks (`reads_angle`), RoboGrasp also reads the box's angle
+    (`train --box-angle`), so their detector is an oriented one (`detector export --obb`)
+    and its labels carry `grasp_obb_pred`."""
 
     name: str
     demo_scale: float
@@ -65,6 +68,12 @@ class ReproducePreset:
     channels_last: bool = False
     detector_task_epochs: tuple[tuple[str, int], ...] = ()
     box_conditioning: str = "sum"
+    box_angle: bool = False
+
+    def reads_angle(self, task: str) -> bool:
+        """RoboGrasp reads the box's angle on `task`: box_angle, on a wrist-yaw task (a
+        top-down grasp has no angle to take)."""
+        return self.box_angle and "yaw" in get_task(task).action_layout
 
     def detector_epochs_for(self, task: str) -> int | None:
         return dict(self.detector_task_epochs).get(task, self.detector_epochs)

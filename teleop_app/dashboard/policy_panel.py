@@ -19,6 +19,7 @@ import numpy as np
 import viser
 
 from robograsp.errors import RoboGraspError
+from robograsp.tasks.grasp_box import obb_corners
 from teleop_app.policy_run.checkpoints import finished_runs
 from teleop_app.policy_run.runner import BOX_SOURCES, PolicyRunner, RunConfig
 from teleop_app.timing import FixedRate
@@ -34,9 +35,11 @@ BOX_COLOUR = (60, 255, 60)  # the grasp box the policy sees (front feed, RGB; gr
 Gate = Callable[[Callable[[], object]], Callable[[object], None]]
 
 
-def draw_policy_box(image: np.ndarray, box: np.ndarray, label: str) -> np.ndarray:
+def draw_policy_box(image: np.ndarray, box: np.ndarray, label: str,
+                    obb: np.ndarray | None = None) -> np.ndarray:
     """A copy of `image` with the normalised grasp box (6,) drawn in BOX_COLOUR (nothing
-    when its confidence is 0)."""
+    when its confidence is 0); with `obb` (7,) present, the rotated box instead, as the
+    policy reading the box's angle sees it."""
     _, cx, cy, bw, bh, conf = (float(v) for v in box)
     if conf <= 0:
         return image
@@ -44,7 +47,12 @@ def draw_policy_box(image: np.ndarray, box: np.ndarray, label: str) -> np.ndarra
     h, w = out.shape[:2]
     p0 = (int((cx - bw / 2) * w), int((cy - bh / 2) * h))
     p1 = (int((cx + bw / 2) * w), int((cy + bh / 2) * h))
-    cv2.rectangle(out, p0, p1, BOX_COLOUR, 2)
+    if obb is not None and float(obb[6]) > 0:
+        corners = np.round(obb_corners(np.asarray(obb, np.float64), w, h)).astype(np.int32)
+        cv2.polylines(out, [corners], True, BOX_COLOUR, 2)
+        p0 = (int(corners[:, 0].min()), int(corners[:, 1].min()))
+    else:
+        cv2.rectangle(out, p0, p1, BOX_COLOUR, 2)
     cv2.putText(out, label, (p0[0], max(10, p0[1] - 4)), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
                 BOX_COLOUR, 1, cv2.LINE_AA)
     return out
@@ -134,7 +142,8 @@ class PolicyPanel:
         runner = self.runner
         if not runner.active or runner.box_source == "none":
             return image
-        return draw_policy_box(image, runner.box, f"policy box ({runner.box_source})")
+        return draw_policy_box(image, runner.box, f"policy box ({runner.box_source})",
+                               runner.obb)
 
     def _update_scene(self) -> None:
         runner = self.runner

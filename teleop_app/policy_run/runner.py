@@ -129,6 +129,7 @@ class PolicyRunner:
         self.chunk: np.ndarray | None = None  # (n_action_steps, A) being executed
         self.box: np.ndarray = np.asarray(NO_BOX, dtype=np.float64)  # the box in use
         self.box_names: tuple[str, ...] = ()
+        self.obb: np.ndarray | None = None  # the oriented box fed with it (box_angle), or None
         self.box_source = "none"
         self.error: str | None = None
         self.saved: Path | None = None
@@ -386,6 +387,7 @@ class PolicyRunner:
             box = None
         self.box = np.asarray(NO_BOX if box is None else box, dtype=np.float64)
         self.box_names = names
+        self.obb = obb
         missing = [c for c in policy.config.cameras if c not in snapshot.images]
         if missing:
             raise PolicyRunError(f"policy {policy.path} needs cameras {missing} the rig "

@@ -8,12 +8,14 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+from robograsp.evaluation.reproduce import Pipeline
 from robograsp.evaluation.reproduce_plan import (PRESETS, TASKS, demos_for, eval_episodes_for,
-                                                 uses_detector)
+                                                 get_preset, uses_detector)
 from robograsp.evaluation.reproduce_report import TASK_LABEL
 from robograsp.tasks.registry import get_task
 
@@ -110,6 +112,22 @@ def test_quick_reproduction_end_to_end_and_resume(tmp_path: Path) -> None:
     for name, text in records.items():
         if name != "eval__pick_big__dp__seed0__held-out.json":
             assert (out / "stages" / name).read_text() == text
+    # Resumed with another setting, its finished stages would mix two pipelines: refused.
+    changed = _reproduce(out, *tasks, "--box-angle")
+    assert changed.returncode == 2 and "box_angle: False -> True" in changed.stderr, \
+        changed.stderr[-2000:]
+
+
+def test_box_angle_reads_the_angle_on_wrist_yaw_tasks_only(tmp_path: Path) -> None:
+    """`reproduce --box-angle`: RoboGrasp trains with --box-angle where the wrist turns
+    (its detector then exports oriented labels), DP never, a top-down task never."""
+    preset = replace(get_preset("quick"), box_angle=True)
+    pipe = Pipeline(tmp_path / "r", preset, ("pick_cup_yaw", "pick_big"), log=lambda _: None)
+    assert preset.reads_angle("pick_cup_yaw") and not preset.reads_angle("pick_big")
+    assert "--box-angle" in pipe.train_args("pick_cup_yaw", "robograsp", 0)
+    assert "--box-angle" not in pipe.train_args("pick_cup_yaw", "dp", 0)
+    assert "--box-angle" not in pipe.train_args("pick_big", "robograsp", 0)
+    assert not get_preset("cpu").reads_angle("pick_cup_yaw")  # off unless asked for
 
 
 def test_every_task_reproduce_runs_has_a_row_label_in_the_report() -> None:

@@ -290,6 +290,8 @@ def test_in_a_wrist_yaw_task_the_policy_turns_the_wrist_and_a_top_down_one_is_re
         seen = policy._history[-1]["box"]  # noqa: SLF001 - the features it planned from
         n = len(policy.class_names)
         assert np.abs(seen[n + 5:]).max() > 0.05, seen  # the turned mug's box is turned
+        obb = app.runner.obb  # kept for the front panel, which draws it rotated
+        assert obb is not None and obb[6] > 0
         path = app.runner.stop()
 
         # A plan turned 0.5 rad: the commanded target turns to it, within the rate limit.
@@ -319,3 +321,26 @@ def test_in_a_wrist_yaw_task_the_policy_turns_the_wrist_and_a_top_down_one_is_re
     # The policy's yaw is commanded: an undertrained policy turns the wrist this way and
     # that, and the arm follows (were the yaw dropped, both would stay at 0).
     assert np.ptp(action[:, 3]) > 0.02 and np.ptp(measured) > 0.01
+
+
+def test_the_front_panel_draws_the_rotated_box_a_policy_reading_the_angle_sees() -> None:
+    from robograsp.tasks.grasp_box import obb_to_box
+    from teleop_app.dashboard.policy_panel import BOX_COLOUR, draw_policy_box
+
+    image = np.zeros((120, 160, 3), np.uint8)
+    obb = np.array([0, 0.5, 0.5, 0.4, 0.1, np.pi / 4, 0.9])  # a handle turned 45 degrees
+    box = obb_to_box(obb, 160, 120)
+    green = np.all(draw_policy_box(image, box, "", obb) == BOX_COLOUR, axis=-1)
+    plain = np.all(draw_policy_box(image, box, "") == BOX_COLOUR, axis=-1)
+    x0, y0 = int((box[1] - box[3] / 2) * 160), int((box[2] - box[4] / 2) * 120)
+    # The axis-aligned box's corner is on its own outline, not on the rotated box's, whose
+    # own corner (centre + half the long side along 45 degrees + half the short across)
+    # is drawn.
+    assert plain[y0 + 1, x0 + 1] and not green[y0 + 1, x0 + 1]
+    end = np.array([80, 60]) + np.array([np.cos(np.pi / 4), np.sin(np.pi / 4)]) * 32 \
+        + np.array([-np.sin(np.pi / 4), np.cos(np.pi / 4)]) * 8
+    u, v = int(end[0]), int(end[1])
+    assert green[v - 2:v + 3, u - 2:u + 3].any()
+    # No oriented box present: the axis-aligned one, as before.
+    none = np.zeros(7)
+    assert np.array_equal(draw_policy_box(image, box, "", none), draw_policy_box(image, box, ""))
