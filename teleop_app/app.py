@@ -130,7 +130,8 @@ class TeleopApp:
         self.video = XRVideo(lambda snap: camera_views(
             snap, self.live.latest() if self.live is not None else None,
             self.robot.twin.task.class_names, self.session.prompt,
-            self.runner.intent(), self.rig.intrinsics("front")))
+            self.runner.intent(), self.rig.intrinsics("front"),
+            oriented="yaw" in self.robot.twin.task.action_layout))
         self.rig.add_listener(self.video.on_snapshot)
         self.xr_server = XRServer(cfg.host, cfg.xr_port, self.policy, self.xr, self.status,
                                   ssl_context, on_key=self._on_key, on_pose=self.pose_out,

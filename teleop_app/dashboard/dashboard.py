@@ -311,14 +311,16 @@ class Dashboard:
         if snapshot is None or snapshot.timestamp == self._last_snapshot_time:
             return
         self._last_snapshot_time = snapshot.timestamp
-        names = self.parts.robot.twin.task.class_names
+        task = self.parts.robot.twin.task
+        names = task.class_names
+        oriented = "yaw" in task.action_layout  # the box's turn says how to turn the wrist
         live = self.parts.live.latest() if self.parts.live is not None else None
         for camera, handle in self.images.items():
             image = snapshot.images.get(camera)
             if image is None:
                 continue
             if camera == "front":  # what the headset's panel shows too (overlay.py)
-                image = draw_detections(image, snapshot, live, names)
+                image = draw_detections(image, snapshot, live, names, oriented)
                 image = self.prompt_view.show(
                     image, live.boxes if live is not None else snapshot.object_boxes)
                 image = self.policy_panel.overlay(image)

@@ -1,6 +1,6 @@
 """What the operator sees drawn on the front camera, on the dashboard and in the headset:
 the live detector's boxes with confidences (the best one thick) or, without a detector,
-the twin's ground-truth boxes; then the operator's prompt box (magenta); and during a
+the twin's ground-truth boxes (rotated in a wrist-yaw task); then the operator's prompt box (magenta); and during a
 policy run the policy's plan: its predicted tool path projected into the camera, a dot
 per planned step, cyan where it plans the gripper open and red where closed."""
 
@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from robograsp.detection.draw import draw_boxes
+from robograsp.detection.draw import draw_boxes, draw_obbs
 from robograsp.geometry import FloatArray
 from robograsp.prompt import PromptBox
 from robograsp.sim.observe import Observation
@@ -36,18 +36,24 @@ def draw_prompt(image: np.ndarray, prompt: PromptBox | None) -> np.ndarray:
 
 
 def draw_detections(image: np.ndarray, snapshot: Observation, live: LiveBoxes | None,
-                    names: Sequence[str]) -> np.ndarray:
-    """The detector's boxes (with confidences), or the twin's ground truth without one."""
+                    names: Sequence[str], oriented: bool = False) -> np.ndarray:
+    """The detector's boxes (with confidences), or the twin's ground truth without one;
+    `oriented` (a wrist-yaw task, where the way a box turns is the way to turn the wrist):
+    the ground truth's rotated boxes."""
     if live is not None:
         return draw_boxes(image, live.boxes, names,
                           highlight=int(live.best[0]) if live.best[5] > 0 else None,
                           confidence=True)
+    if oriented:
+        return draw_obbs(image, snapshot.object_obbs, names,
+                         highlight=int(snapshot.grasp_obb[0]))
     return draw_boxes(image, snapshot.object_boxes, names, highlight=int(snapshot.grasp_box[0]))
 
 
 def annotate_front(image: np.ndarray, snapshot: Observation, live: LiveBoxes | None,
-                   names: Sequence[str], prompt: PromptBox | None) -> np.ndarray:
-    return draw_prompt(draw_detections(image, snapshot, live, names), prompt)
+                   names: Sequence[str], prompt: PromptBox | None,
+                   oriented: bool = False) -> np.ndarray:
+    return draw_prompt(draw_detections(image, snapshot, live, names, oriented), prompt)
 
 
 def draw_plan(image: np.ndarray, plan: FloatArray | None, intrinsics: FloatArray,
@@ -72,12 +78,13 @@ def draw_plan(image: np.ndarray, plan: FloatArray | None, intrinsics: FloatArray
 
 def camera_views(snapshot: Observation, live: LiveBoxes | None, names: Sequence[str],
                  prompt: PromptBox | None, plan: FloatArray | None = None,
-                 intrinsics: FloatArray | None = None) -> dict[str, np.ndarray]:
+                 intrinsics: FloatArray | None = None,
+                 oriented: bool = False) -> dict[str, np.ndarray]:
     """Every camera's image as the operator should see it (the front one annotated; the
-    plan, when given, with the front camera's intrinsics)."""
+    plan, when given, with the front camera's intrinsics; `oriented`: as draw_detections)."""
     views = dict(snapshot.images)
     if "front" in views:
-        front = annotate_front(views["front"], snapshot, live, names, prompt)
+        front = annotate_front(views["front"], snapshot, live, names, prompt, oriented)
         if plan is not None and intrinsics is not None and "front" in snapshot.extrinsics:
             front = draw_plan(front, plan, intrinsics, snapshot.extrinsics["front"])
         views["front"] = front
