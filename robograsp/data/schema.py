@@ -40,8 +40,8 @@ attrs (file root)
                             box (OBB_FIELDS)
 /observations/object_obbs   float64 (T, K, 7) optional (version 2): every object's oriented box
 /observations/grasp_obb_pred float64 (T, 7) optional (version 2): an oriented detector's box
-                            per step, from `detector label` (grasp_box_pred is then the
-                            axis-aligned box around it)
+                            per step, from `detector label` or the app's live detector
+                            (grasp_box_pred is then the axis-aligned box around it)
 /action                     float64 (T, A) commanded action, columns per action_layout
 /action_human               float64 (T,) optional, in source="policy" episodes: 1 where the
                             operator had taken over (the step's action is human), 0 where

@@ -96,7 +96,7 @@ class EpisodeWriter:
 
     def __init__(self, out_dir: Path, meta: EpisodeMeta, cameras: Mapping[str, CameraInfo],
                  predictions: bool = False, human_marks: bool = False,
-                 obbs: bool = False) -> None:
+                 obbs: bool = False, obb_predictions: bool = False) -> None:
         """Create `out_dir/<task>_<YYYYmmddTHHMMSS>_<hex6>.hdf5.partial` (never overwriting).
 
         Args:
@@ -109,7 +109,13 @@ class EpisodeWriter:
                 policy (/action_human; `add_step(human=...)` then required).
             obbs: also record oriented grasp boxes (/observations/grasp_obb and
                 object_obbs; `add_step(grasp_obb=..., object_obbs=...)` then required).
+            obb_predictions: also record an oriented live detector's rotated box per step
+                (/observations/grasp_obb_pred, with predictions=True;
+                `add_step(grasp_obb_pred=...)` then required).
         """
+        if obb_predictions and not predictions:
+            raise ConfigError("obb_predictions needs predictions: the rotated box is recorded "
+                              "beside the axis-aligned one")
         if not _TASK_NAME.fullmatch(meta.task):
             raise ConfigError(f"task {meta.task!r} cannot be used in a file name; use "
                               "letters, digits, '_', '.', '-'")
@@ -121,6 +127,7 @@ class EpisodeWriter:
         self._predictions = predictions
         self._human_marks = human_marks
         self._obbs = obbs
+        self._obb_predictions = obb_predictions
         self._n_steps = 0
         self._last_timestamp = -np.inf
         out_dir = Path(out_dir)
@@ -176,7 +183,8 @@ class EpisodeWriter:
         optional = self._meta.step_shapes(optional=True)
         wanted = {schema.GRASP_BOX_PRED: self._predictions,
                   schema.ACTION_HUMAN: self._human_marks,
-                  schema.GRASP_OBB: self._obbs, schema.OBJECT_OBBS: self._obbs}
+                  schema.GRASP_OBB: self._obbs, schema.OBJECT_OBBS: self._obbs,
+                  schema.GRASP_OBB_PRED: self._obb_predictions}
         shapes.update({name: optional[name] for name, on in wanted.items() if on})
         return shapes
 
@@ -231,7 +239,8 @@ class EpisodeWriter:
                  object_poses: np.ndarray, action: np.ndarray, timestamp: float,
                  grasp_box_pred: np.ndarray | None = None,
                  human: bool | None = None, grasp_obb: np.ndarray | None = None,
-                 object_obbs: np.ndarray | None = None) -> None:
+                 object_obbs: np.ndarray | None = None,
+                 grasp_obb_pred: np.ndarray | None = None) -> None:
         """Append one control step. Everything is validated before anything is written.
 
         Args:
@@ -245,6 +254,8 @@ class EpisodeWriter:
             human: whether the operator commanded this step, when opened with human_marks=True.
             grasp_obb, object_obbs: (7,) and (K, 7) oriented boxes (schema.OBB_FIELDS), when
                 opened with obbs=True.
+            grasp_obb_pred: (7,) the live detector's rotated box, when opened with
+                obb_predictions=True.
 
         Raises EpisodeError naming the field on a bad value, or if the writer is not open.
         """
@@ -270,8 +281,13 @@ class EpisodeWriter:
         if (grasp_obb is not None) != self._obbs or (object_obbs is not None) != self._obbs:
             raise self._fail("add_step: grasp_obb and object_obbs must both be given exactly "
                              "when the writer was opened with obbs=True")
+        if (grasp_obb_pred is not None) != self._obb_predictions:
+            raise self._fail("add_step: grasp_obb_pred must be given exactly when the writer "
+                             "was opened with obb_predictions=True")
         if grasp_box_pred is not None:
             values[schema.GRASP_BOX_PRED] = grasp_box_pred
+        if grasp_obb_pred is not None:
+            values[schema.GRASP_OBB_PRED] = grasp_obb_pred
         if grasp_obb is not None:
             values[schema.GRASP_OBB], values[schema.OBJECT_OBBS] = grasp_obb, object_obbs
         if human is not None:

@@ -252,10 +252,10 @@ class WriterProcess:
 
     def open(self, out_dir: Path, meta: EpisodeMeta, cameras: Mapping[str, CameraInfo],
              predictions: bool = False, human_marks: bool = False,
-             obbs: bool = False) -> RemoteEpisodeWriter:
+             obbs: bool = False, obb_predictions: bool = False) -> RemoteEpisodeWriter:
         """Start an episode in the child; same arguments and errors as EpisodeWriter()."""
         path = self.call("open", (Path(out_dir), meta, dict(cameras), predictions,
-                                  human_marks, obbs))
+                                  human_marks, obbs, obb_predictions))
         assert self.pid is not None
         return RemoteEpisodeWriter(self, Path(path), self.pid)
 

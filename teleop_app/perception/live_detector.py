@@ -14,9 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robograsp.data.schema import NO_BOX
+from robograsp.data.schema import NO_BOX, NO_OBB
 from robograsp.detection.detector import GraspDetector
 from robograsp.sim.observe import Observation
+from robograsp.tasks.grasp_box import obb_to_box
 from teleop_app.timing import RateMeter
 
 ClassNames = Callable[[], tuple[str, ...]]
@@ -28,12 +29,16 @@ class LiveBoxes:
 
     boxes: (K, 6) every box, most confident first; best: (6,) the top box of `classes`
     (NO_BOX when none); stamp: the frame's timestamp [s]; latency_ms: frame -> result.
+    An oriented detector's also: obbs (K, 7), the rotated boxes `boxes` are drawn around
+    (row for row), and best_obb (7,) (NO_OBB when none); None for an axis-aligned one.
     """
 
     boxes: np.ndarray
     best: np.ndarray
     stamp: float
     latency_ms: float
+    obbs: np.ndarray | None = None
+    best_obb: np.ndarray | None = None
 
 
 class LiveDetector:
@@ -59,10 +64,25 @@ class LiveDetector:
     def latest(self) -> LiveBoxes | None:
         return self._latest
 
+    @property
+    def oriented(self) -> bool:
+        """Its detector gives rotated boxes (LiveBoxes.obbs, best_obb)."""
+        return self.detector.oriented
+
     def best_box(self) -> np.ndarray:
         """(6,) the newest best box, or NO_BOX before the first detection."""
         latest = self._latest
         return latest.best.copy() if latest is not None else np.asarray(NO_BOX)
+
+    def best_boxes(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The newest best box (6,) and, from an oriented detector, the rotated box (7,)
+        it is drawn around (NO_OBB before the first detection; None: axis-aligned), read
+        from one result so the two always belong together."""
+        latest = self._latest
+        if latest is None:
+            return np.asarray(NO_BOX), (np.asarray(NO_OBB) if self.oriented else None)
+        return latest.best.copy(), (None if latest.best_obb is None else
+                                    latest.best_obb.copy())
 
     def start(self) -> None:
         self._running.set()
@@ -97,7 +117,11 @@ class LiveDetector:
 
     def _detect(self, image: np.ndarray, stamp: float, arrived: float) -> LiveBoxes:
         names = self._class_names()
-        rows = self.detector.detect_all([image])[0]
+        oriented = self.detector.oriented
+        # One forward pass either way: an oriented model's axis-aligned boxes are the
+        # ones around its rotated boxes, row for row.
+        rows = self.detector.detect_all_obb([image])[0] if oriented else \
+            self.detector.detect_all([image])[0]
         mapped = []
         for row in rows:
             name = self.detector.names[int(row[0])]
@@ -105,11 +129,19 @@ class LiveDetector:
                 row = row.copy()
                 row[0] = names.index(name)
                 mapped.append(row)
-        boxes = np.array(mapped) if mapped else np.zeros((0, 6))
+        width = 7 if oriented else 6
+        found = np.array(mapped).reshape(-1, width) if mapped else np.zeros((0, width))
+        obbs = found if oriented else None
+        boxes = (np.array([obb_to_box(o, image.shape[1], image.shape[0]) for o in found])
+                 .reshape(-1, 6) if oriented else found)
         best = np.asarray(NO_BOX, dtype=np.float64)
+        best_obb = np.asarray(NO_OBB, dtype=np.float64) if oriented else None
         wanted = names.index(self.prompt_class) if self.prompt_class in names else None
-        for row in boxes:
-            if wanted is None or int(row[0]) == wanted:
+        for i, row in enumerate(boxes):
+            if row[5] > 0 and (wanted is None or int(row[0]) == wanted):
                 best = row.copy()
+                if obbs is not None:
+                    best_obb = obbs[i].copy()
                 break
-        return LiveBoxes(boxes, best, stamp, (time.monotonic() - arrived) * 1000.0)
+        return LiveBoxes(boxes, best, stamp, (time.monotonic() - arrived) * 1000.0, obbs,
+                         best_obb)

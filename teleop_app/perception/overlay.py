@@ -1,8 +1,9 @@
 """What the operator sees drawn on the front camera, on the dashboard and in the headset:
-the live detector's boxes with confidences (the best one thick) or, without a detector,
-the twin's ground-truth boxes (rotated in a wrist-yaw task); then the operator's prompt box (magenta); and during a
-policy run the policy's plan: its predicted tool path projected into the camera, a dot
-per planned step, cyan where it plans the gripper open and red where closed."""
+the live detector's boxes with confidences (the best one thick; rotated from an oriented
+detector) or, without a detector, the twin's ground-truth boxes (rotated in a wrist-yaw
+task); then the operator's prompt box (magenta); and during a policy run the policy's
+plan: its predicted tool path projected into the camera, a dot per planned step, cyan
+where it plans the gripper open and red where closed."""
 
 from __future__ import annotations
 
@@ -37,9 +38,13 @@ def draw_prompt(image: np.ndarray, prompt: PromptBox | None) -> np.ndarray:
 
 def draw_detections(image: np.ndarray, snapshot: Observation, live: LiveBoxes | None,
                     names: Sequence[str], oriented: bool = False) -> np.ndarray:
-    """The detector's boxes (with confidences), or the twin's ground truth without one;
-    `oriented` (a wrist-yaw task, where the way a box turns is the way to turn the wrist):
-    the ground truth's rotated boxes."""
+    """The detector's boxes (with confidences; an oriented detector's rotated), or the
+    twin's ground truth without one; `oriented` (a wrist-yaw task, where the way a box
+    turns is the way to turn the wrist): the ground truth's rotated boxes."""
+    if live is not None and live.obbs is not None:
+        return draw_obbs(image, live.obbs, names,
+                         highlight=int(live.best[0]) if live.best[5] > 0 else None,
+                         confidence=True)
     if live is not None:
         return draw_boxes(image, live.boxes, names,
                           highlight=int(live.best[0]) if live.best[5] > 0 else None,

@@ -326,13 +326,13 @@ class PolicyRunner:
                     detector: GraspDetector | None) -> str:
         source = self._pick_box_source(policy, config, detector)
         if policy.config.box_angle and source == "detector":
-            # The app's live detector gives axis-aligned boxes only (its overlay and the
-            # recorded grasp_box_pred): an angle-reading policy needs weights of its own.
-            if detector is None:
-                raise PolicyRunError(f"policy {policy.path} reads the grasp box's angle: give "
-                                     "this run oriented detector weights (the app's live "
-                                     "detector boxes are axis-aligned)")
-            if not detector.oriented:
+            # The box comes from this run's detector, else the app's live one: either must
+            # give rotated boxes to a policy that reads their angle.
+            if detector is None and self.live is not None and not self.live.oriented:
+                raise PolicyRunError(f"policy {policy.path} reads the grasp box's angle; the "
+                                     "app's live detector predicts axis-aligned boxes: give "
+                                     "this run oriented detector weights")
+            if detector is not None and not detector.oriented:
                 raise PolicyRunError(f"policy {policy.path} reads the grasp box's angle; "
                                      f"detector {config.detector} predicts axis-aligned boxes "
                                      "(train one on `detector export --obb`)")
@@ -376,7 +376,8 @@ class PolicyRunner:
                 box = detector.detect([front], classes)[0]
             names = detector.names
         elif source == "detector" and self.live is not None:
-            box = self.live.best_box()
+            box, live_obb = self.live.best_boxes()
+            obb = live_obb if angle else None
         elif source == "prompt":
             prompt = self.session.prompt
             box = np.asarray(prompt.grasp_box() if prompt is not None else NO_BOX)

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from robograsp.data.meta import CameraInfo, EpisodeMeta
+from robograsp.data.schema import NO_OBB
 from robograsp.data.writer import EpisodeWriter
 from robograsp.data.writer_process import (
     STALL_S,
@@ -58,7 +59,9 @@ from teleop_app.recording.episode import (
 )
 
 ActionProvider = Callable[[], np.ndarray]
-PredictionProvider = Callable[[], np.ndarray]
+# The live detector's best box now (6,), and the rotated box it is drawn around (7,) or
+# None from an axis-aligned detector: read together, so the two belong to one frame.
+PredictionProvider = Callable[[], tuple[np.ndarray, np.ndarray | None]]
 ErrorHandler = Callable[[str], None]
 DoneHandler = Callable[[Episode], None]
 QUEUE_STEPS = 64
@@ -90,10 +93,13 @@ class Recorder:
     def __init__(self, out_dir: Path, action: ActionProvider,
                  prediction: PredictionProvider | None = None,
                  on_error: ErrorHandler | None = None, isolated: bool = True,
-                 on_stall: ErrorHandler | None = None) -> None:
-        """action: the commanded action now; prediction: the live detector's best box now
-        (recorded as /observations/grasp_box_pred when given); on_error: called (on the
-        recorder thread) with the message when a write fails and the episode is stopped;
+                 on_stall: ErrorHandler | None = None,
+                 oriented_predictions: bool = False) -> None:
+        """action: the commanded action now; prediction: the live detector's best boxes
+        now (recorded as /observations/grasp_box_pred when given; with
+        oriented_predictions, an oriented detector's rotated one as grasp_obb_pred);
+        on_error: called (on the recorder thread) with the message when a write fails
+        and the episode is stopped;
         on_stall: called (on the recorder thread) when the writer stalls, to end the
         episode (`stop` + `save`; without it the episode is saved as a failure);
         isolated: write in a child process (see module doc) rather than in this one (no
@@ -104,6 +110,7 @@ class Recorder:
             self._process.start()
         self._action = action
         self._prediction = prediction
+        self._obb_predictions = prediction is not None and oriented_predictions
         self._on_error = on_error
         self._on_stall = on_stall
         self._cond = threading.Condition()  # guards the inbox and _current; held briefly
@@ -288,18 +295,21 @@ class Recorder:
                 episode.writer = self._process.open(
                     self.out_dir, episode.meta, episode.cameras,
                     predictions=self._prediction is not None,
-                    human_marks=episode.human is not None, obbs=True)
+                    human_marks=episode.human is not None, obbs=True,
+                    obb_predictions=self._obb_predictions)
             else:
                 episode.writer = EpisodeWriter(
                     self.out_dir, episode.meta, episode.cameras,
                     predictions=self._prediction is not None,
-                    human_marks=episode.human is not None, obbs=True)
+                    human_marks=episode.human is not None, obbs=True,
+                    obb_predictions=self._obb_predictions)
         except (OSError, RoboGraspError) as exc:  # e.g. the disk is full before the first frame
             self._give_up(episode, f"cannot start recording in {self.out_dir}: "
                                    f"{describe(exc)}")
 
     def _do_step(self, episode: Episode,
-                 payload: tuple[Observation, np.ndarray, np.ndarray | None, bool | None]
+                 payload: tuple[Observation, np.ndarray,
+                                tuple[np.ndarray, np.ndarray | None] | None, bool | None]
                  ) -> None:
         writer = episode.writer
         if writer is None or episode.failed:
@@ -309,8 +319,11 @@ class Recorder:
             episode.first_stamp = snapshot.timestamp
         step = snapshot.as_step()
         step["timestamp"] = max(0.0, snapshot.timestamp - episode.first_stamp)
+        box, obb = prediction if prediction is not None else (None, None)
+        if self._obb_predictions:
+            step["grasp_obb_pred"] = np.asarray(NO_OBB) if obb is None else obb
         try:
-            writer.add_step(**step, action=action, grasp_box_pred=prediction, human=human)
+            writer.add_step(**step, action=action, grasp_box_pred=box, human=human)
             episode.frames += 1
         except WriterProcessError as exc:
             self._give_up(episode, f"recording stopped: {describe(exc)}; "

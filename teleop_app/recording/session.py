@@ -75,7 +75,8 @@ class RecordingSession:
         self.message = message  # the operator's status line (dashboard, /api/status)
         self.prompt: PromptBox | None = None  # the operator's prompt box (dashboard)
         self.recorder = Recorder(out, action=self._action,
-                                 prediction=live.best_box if live is not None else None,
+                                 prediction=live.best_boxes if live is not None else None,
+                                 oriented_predictions=live is not None and live.oriented,
                                  on_error=self._on_recording_error,
                                  on_stall=self._on_writer_stall)
         self._monitors: tuple[SuccessMonitor, GraspMonitor] | None = None

@@ -293,3 +293,24 @@ def test_live_predictions_round_trip(tmp_path: Path) -> None:
     with pytest.raises(EpisodeError, match="grasp_box_pred"):
         plain.add_step(**make_step(0, cams), grasp_box_pred=boxes[0])
     plain.discard()
+
+
+def test_an_oriented_live_detectors_boxes_round_trip_and_are_checked(tmp_path: Path) -> None:
+    cams = make_cameras()
+    writer = EpisodeWriter(tmp_path, make_meta(), cams, predictions=True,
+                           obb_predictions=True)
+    obbs = [np.array([1, 0.5, 0.5, 0.3, 0.1, 1.0, 0.9]), np.array(schema.NO_OBB)]
+    boxes = [np.array([1, 0.5, 0.5, 0.2, 0.3, 0.9]), np.array(schema.NO_BOX)]
+    for t, (box, obb) in enumerate(zip(boxes, obbs)):
+        writer.add_step(**make_step(t, cams), grasp_box_pred=box, grasp_obb_pred=obb)
+    with pytest.raises(EpisodeError, match="grasp_obb_pred"):  # required on every step
+        writer.add_step(**make_step(2, cams), grasp_box_pred=boxes[0])
+    with pytest.raises(EpisodeError, match=r"grasp_obb_pred: obb h > w"):  # w is the long side
+        writer.add_step(**make_step(2, cams), grasp_box_pred=boxes[0],
+                        grasp_obb_pred=np.array([1, 0.5, 0.5, 0.1, 0.3, 1.0, 0.9]))
+    path = writer.save(success=True)
+    with EpisodeReader(path) as r:
+        np.testing.assert_array_equal(r.array(schema.GRASP_OBB_PRED), np.stack(obbs))
+    assert check_episode(path) == []
+    with pytest.raises(ConfigError, match="obb_predictions needs predictions"):
+        EpisodeWriter(tmp_path, make_meta(), cams, obb_predictions=True)

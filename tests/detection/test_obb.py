@@ -6,6 +6,7 @@ the schema's form and the axis-aligned boxes around them to every other caller."
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -172,3 +173,79 @@ def test_a_policy_reading_the_angle_trains_on_oriented_labels_and_runs_on_orient
     assert result.total().detections > 0
     with pytest.raises(ConfigError, match="reads the grasp box's angle.*axis-aligned"):
         evaluate(replace(cfg, detector=tiny_detector), progress=False)
+
+
+def test_the_live_detector_with_oriented_weights_gives_and_draws_rotated_boxes(
+        obb_weights: Path) -> None:
+    from robograsp.collect import demo_scene
+    from robograsp.sim.observe import observe
+    from robograsp.sim.robot_spec import load_robot_spec
+    from robograsp.sim.twin import Twin
+    from robograsp.tasks.registry import get_task
+    from teleop_app.perception.live_detector import LiveDetector
+    from robograsp.detection.draw import draw_boxes
+    from teleop_app.perception.overlay import draw_detections
+
+    task = get_task("pick_cup_yaw")
+    placement = demo_scene(task, "grey_mug", 0, 0)[1]
+    with Twin(load_robot_spec("rg6"), task, "grey_mug", placement) as twin:
+        snapshot = observe(twin)
+    names = tuple(task.class_names)
+    live = LiveDetector(GraspDetector(obb_weights, conf=0.0001), lambda: names)
+    assert live.oriented and live.best_boxes()[1] is not None  # NO_OBB before any frame
+    live.start()
+    try:
+        live.on_snapshot(snapshot)
+        deadline = time.monotonic() + 60
+        while live.latest() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        found = live.latest()
+    finally:
+        live.stop()
+    assert found is not None and live.error is None, live.error
+    assert found.obbs is not None and len(found.obbs) == len(found.boxes) > 0
+    front = snapshot.images["front"]
+    h, w = front.shape[:2]
+    for obb, box in zip(found.obbs, found.boxes):  # row for row, in the task's class ids
+        np.testing.assert_allclose(box, obb_to_box(obb, w, h))
+    best, best_obb = live.best_boxes()
+    np.testing.assert_allclose(best, obb_to_box(best_obb, w, h))
+    # Drawn as rotated boxes on the dashboard's and the headset's front feed.
+    drawn = draw_detections(front, snapshot, found, names)
+    assert not np.array_equal(drawn, draw_boxes(front, found.boxes, names,
+                                                highlight=int(best[0]), confidence=True))
+
+
+def test_an_angle_reading_policy_runs_in_the_app_on_its_oriented_live_detector(
+        turned_mugs: Path, obb_weights: Path, tiny_detector: Path, tmp_path: Path) -> None:
+    from teleop_app.policy_run.runner import RunConfig
+    from tests.teleop_app.conftest import start_app, train_quick_policy
+
+    run = train_quick_policy(tmp_path / "policy", task="pick_cup_yaw", target="grey_mug",
+                             box_angle=True)
+    for weights, works in ((obb_weights, True), (tiny_detector, False)):
+        app = start_app(tmp_path / f"app_{works}", task="pick_cup_yaw", target="grey_mug",
+                        detector=weights)
+        try:
+            app.runner.start(RunConfig(run, box="detector", record=True))
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not (
+                    app.runner.state == "error" or app.runner.policy_steps >= 5):
+                time.sleep(0.05)
+            if works:  # the live detector's rotated box reaches the policy
+                assert app.runner.policy_steps >= 5, app.runner.error
+                assert app.runner.box_source == "detector" and app.runner.obb is not None
+            else:  # axis-aligned live boxes: refused, with the reason
+                assert app.runner.state == "error"
+                assert "axis-aligned" in (app.runner.error or ""), app.runner.error
+            saved = app.runner.stop()
+        finally:
+            app.stop()
+        if works:  # and the episode keeps the rotated boxes beside the aligned ones
+            assert saved is not None and check_dataset(saved.parent).ok
+            with EpisodeReader(saved) as ep:
+                info = ep.cameras["front"]
+                boxes, obbs = ep.array(schema.GRASP_BOX_PRED), ep.array(schema.GRASP_OBB_PRED)
+            assert len(obbs) == len(boxes) >= 5
+            for box, obb in zip(boxes, obbs):
+                np.testing.assert_allclose(box, obb_to_box(obb, info.width, info.height))

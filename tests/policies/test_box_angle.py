@@ -118,8 +118,8 @@ def test_training_and_run_time_give_the_policy_the_same_angle(turned_cups: Path,
                     {c: r.image(c, t) for c in cfg.cameras}, r.array(schema.EE_POSE)[t],
                     float(r.array(schema.GRIPPER)[t, 0]), r.array(schema.GRASP_BOX)[t],
                     tuple(r.meta.class_names), obbs[t])
-                np.testing.assert_allclose(policy._features(obs)["box"], ep.boxes[t],  # noqa: SLF001
-                                           atol=1e-6)
+                seen = policy._features(obs)["box"]  # noqa: SLF001 - what act() encodes
+                np.testing.assert_allclose(seen, ep.boxes[t], atol=1e-6)
                 blind = policy._features(replace(obs, grasp_obb=None))["box"]  # noqa: SLF001
                 assert not blind[n + 5:].any() and blind[:n + 5].tolist() == \
                     ep.boxes[t, :n + 5].tolist()
