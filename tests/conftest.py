@@ -10,6 +10,7 @@ import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -59,6 +60,25 @@ _DETECTOR_CODE = ("robograsp/detection", "robograsp/tasks", "robograsp/sim",
                   "robograsp/collect.py", "robograsp/actions.py", "robograsp/geometry.py",
                   "robograsp/episode.py")
 
+
+def _train_detector(folder: Path, c: dict[str, Any]) -> dict[str, object]:
+    """A detector fixture's build, per its spec `c`: expert episodes into `folder/episodes`,
+    a YOLO dataset into `folder/yolo`, YOLO11n trained into `folder/run`."""
+    from robograsp.collect import CollectConfig, collect
+    from robograsp.detection.export import ExportConfig, export_yolo_dataset
+    from robograsp.detection.train import DetectorTrainConfig, train_detector
+
+    collect(CollectConfig(task=c["task"], episodes=c["episodes"], out=folder / "episodes",
+                          seed=c["seed"]), progress=False)
+    data = export_yolo_dataset(ExportConfig(
+        dirs=(folder / "episodes",), out=folder / "yolo", frames=c["frames"],
+        val_fraction=c["val_fraction"])).data_yaml
+    result = train_detector(DetectorTrainConfig(
+        data=data, out=folder / "run", epochs=c["epochs"], imgsz=c["imgsz"],
+        batch=c["batch"], seed=0), verbose=False)
+    return {**result.to_json(), "config": c}
+
+
 # Real weights for plumbing tests, not an accurate detector: five test files use them, so
 # both xdist workers would each train it; built once into the pytest cache instead.
 TINY_DETECTOR = {"task": "pick_goods", "episodes": 5, "seed": 11, "frames": 30,
@@ -71,23 +91,8 @@ def tiny_detector(request: pytest.FixtureRequest,
     """Weights of a YOLO11n trained for 2 epochs on 5 PickGoods episodes, in
     `run/weights/best.pt` of a folder that also holds its `episodes` and `yolo` dataset
     (tests read those; none may change them: the folder is shared through the cache)."""
-    from robograsp.collect import CollectConfig, collect
-    from robograsp.detection.export import ExportConfig, export_yolo_dataset
-    from robograsp.detection.train import DetectorTrainConfig, train_detector
-
-    def build(folder: Path) -> dict[str, object]:
-        c = TINY_DETECTOR
-        collect(CollectConfig(task=c["task"], episodes=c["episodes"], out=folder / "episodes",
-                              seed=c["seed"]), progress=False)
-        data = export_yolo_dataset(ExportConfig(
-            dirs=(folder / "episodes",), out=folder / "yolo", frames=c["frames"],
-            val_fraction=c["val_fraction"])).data_yaml
-        train_detector(DetectorTrainConfig(data=data, out=folder / "run", epochs=c["epochs"],
-                                           imgsz=c["imgsz"], batch=c["batch"]), verbose=False)
-        return {"config": c}
-
     folder, _ = cached_build(request, tmp_path_factory, "tiny_detector", TINY_DETECTOR,
-                             _DETECTOR_CODE, build)
+                             _DETECTOR_CODE, lambda f: _train_detector(f, TINY_DETECTOR))
     return folder / "run" / "weights" / "best.pt"
 
 
@@ -107,23 +112,7 @@ def found_detector(request: pytest.FixtureRequest,
     0.99 when this was set up, and the block found at IoU >= 0.5 in 59 of 60 home scenes
     of unseen placements): weights, its
     held-out mAP and the config, built once into the pytest cache (tests/cached.py)."""
-    from robograsp.collect import CollectConfig, collect
-    from robograsp.detection.export import ExportConfig, export_yolo_dataset
-    from robograsp.detection.train import DetectorTrainConfig, train_detector
-
-    def build(folder: Path) -> dict[str, object]:
-        c = FOUND_DETECTOR
-        collect(CollectConfig(task=c["task"], episodes=c["episodes"], out=folder / "episodes",
-                              seed=c["seed"]), progress=False)
-        data = export_yolo_dataset(ExportConfig(
-            dirs=(folder / "episodes",), out=folder / "yolo", frames=c["frames"],
-            val_fraction=c["val_fraction"])).data_yaml
-        result = train_detector(DetectorTrainConfig(
-            data=data, out=folder / "run", epochs=c["epochs"], imgsz=c["imgsz"],
-            batch=c["batch"], seed=0), verbose=False)
-        return {**result.to_json(), "config": c}
-
     folder, out = cached_build(request, tmp_path_factory, "found_detector", FOUND_DETECTOR,
-                               _DETECTOR_CODE, build)
+                               _DETECTOR_CODE, lambda f: _train_detector(f, FOUND_DETECTOR))
     out["weights"] = folder / "run" / "weights" / "best.pt"  # where this checkout keeps it
     return out

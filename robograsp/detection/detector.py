@@ -127,29 +127,34 @@ class GraspDetector:
             out.append(rows[np.argsort(-rows[:, 6])])
         return out
 
-    def detect_obb(self, frames: Sequence[np.ndarray], classes: Sequence[str] | None = None
-                   ) -> np.ndarray:
-        """(B, 7): an oriented model's highest-confidence box per frame, among `classes` if
-        given; NO_OBB (confidence 0) where there is none. `detect` on the same frames gives
-        the axis-aligned boxes around these."""
+    def _best(self, per_frame: list[np.ndarray], classes: Sequence[str] | None,
+              none: tuple[float, ...]) -> np.ndarray:
+        """The first (most confident) row per frame among `classes` if given, else `none`."""
         allowed = None if classes is None else {self.class_id(c) for c in classes}
-        best = np.tile(np.asarray(NO_OBB), (len(frames), 1))
-        for i, rows in enumerate(self.detect_all_obb(frames)):
+        best = np.tile(np.asarray(none), (len(per_frame), 1))
+        for i, rows in enumerate(per_frame):
             for row in rows:
                 if allowed is None or int(row[0]) in allowed:
                     best[i] = row
                     break
         return best
 
+    def detect_obb(self, frames: Sequence[np.ndarray], classes: Sequence[str] | None = None
+                   ) -> np.ndarray:
+        """(B, 7): an oriented model's highest-confidence box per frame, among `classes` if
+        given; NO_OBB (confidence 0) where there is none."""
+        return self._best(self.detect_all_obb(frames), classes, NO_OBB)
+
+    def detect_oriented(self, frames: Sequence[np.ndarray],
+                        classes: Sequence[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(B, 6), (B, 7): an oriented model's best rotated box per frame (`detect_obb`)
+        and the axis-aligned box around each, from one forward pass."""
+        obbs = self.detect_obb(frames, classes)
+        boxes = np.array([obb_to_box(o, f.shape[1], f.shape[0]) for o, f in zip(obbs, frames)])
+        return boxes.reshape(-1, 6), obbs
+
     def detect(self, frames: Sequence[np.ndarray], classes: Sequence[str] | None = None
                ) -> np.ndarray:
         """(B, 6): the highest-confidence box per frame, among `classes` if given; NO_BOX
         (confidence 0) where there is none."""
-        allowed = None if classes is None else {self.class_id(c) for c in classes}
-        best = np.tile(np.asarray(NO_BOX), (len(frames), 1))
-        for i, rows in enumerate(self.detect_all(frames)):
-            for row in rows:
-                if allowed is None or int(row[0]) in allowed:
-                    best[i] = row
-                    break
-        return best
+        return self._best(self.detect_all(frames), classes, NO_BOX)

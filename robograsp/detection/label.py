@@ -24,7 +24,6 @@ from robograsp.data.check import check_dataset
 from robograsp.data.reader import EpisodeReader
 from robograsp.detection.detector import GraspDetector, box_classes
 from robograsp.errors import ConfigError, EpisodeError
-from robograsp.tasks.grasp_box import obb_to_box
 from robograsp.tasks.registry import get_task
 
 
@@ -61,12 +60,8 @@ def predict_episode(detector: GraspDetector, path: Path, camera: str, batch: int
         obbs = np.tile(np.asarray(schema.NO_OBB), (len(r), 1)) if detector.oriented else None
         for start in range(0, len(r), batch):
             frames = [r.image(camera, t) for t in range(start, min(len(r), start + batch))]
-            if obbs is None:
-                boxes, rotated = detector.detect(frames, classes), None
-            else:  # one forward pass: the axis-aligned box is the one around the oriented
-                rotated = detector.detect_obb(frames, classes)
-                boxes = np.array([obb_to_box(o, f.shape[1], f.shape[0])
-                                  for o, f in zip(rotated, frames)])
+            boxes, rotated = (detector.detect(frames, classes), None) if obbs is None else \
+                detector.detect_oriented(frames, classes)
             for i, box in enumerate(boxes):
                 if box[5] > 0:
                     cls = names.index(detector.names[int(box[0])])

@@ -31,7 +31,6 @@ from robograsp.policies.policy import Policy, PolicyObservation
 from robograsp.prompt import draw_like_an_operator
 from robograsp.sim.scene import FRONT_CAMERA
 from robograsp.sim.twin import Twin
-from robograsp.tasks.grasp_box import obb_to_box
 from robograsp.tasks.spec import LIFT_HEIGHT
 
 PROMPT_STREAM = 0x960B  # the operator's drawing has its own stream, apart from the policy's
@@ -90,9 +89,9 @@ def run_rollout(policy: Policy, twin: Twin, ik: IKController, *, fps: float,
         if source == "detector":
             assert detector is not None
             front = images[FRONT_CAMERA]
-            if angle:  # one forward pass: the box is the one around the oriented box
-                obb = detector.detect_obb([front], allowed)[0]
-                box = obb_to_box(obb, front.shape[1], front.shape[0])
+            if angle:
+                boxes, obbs = detector.detect_oriented([front], allowed)
+                box, obb = boxes[0], obbs[0]
             else:
                 box = detector.detect([front], allowed)[0]
             box_names: tuple[str, ...] = detector.names

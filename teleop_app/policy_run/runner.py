@@ -368,10 +368,8 @@ class PolicyRunner:
             classes = box_classes(twin.task.prompted, twin.target, names, detector.names)
             front = snapshot.images[FRONT_CAMERA]
             if angle:
-                from robograsp.tasks.grasp_box import obb_to_box
-
-                obb = detector.detect_obb([front], classes)[0]
-                box = obb_to_box(obb, front.shape[1], front.shape[0])
+                boxes, obbs = detector.detect_oriented([front], classes)
+                box, obb = boxes[0], obbs[0]
             else:
                 box = detector.detect([front], classes)[0]
             names = detector.names
