@@ -172,7 +172,7 @@ def _cmd_detector_label_ui(args: argparse.Namespace) -> int:
     from robograsp.detection.label_ui import LabelUIConfig, serve
 
     serve(LabelUIConfig(dirs=tuple(args.dirs), out=args.out, frames=args.frames,
-                        camera=args.camera, port=args.port,
+                        camera=args.camera, port=args.port, obb=args.obb,
                         classes=tuple(args.classes.split(",")) if args.classes else None))
     return 0
 
@@ -220,6 +220,9 @@ def _add_detector(sub: argparse._SubParsersAction) -> None:
     ui.add_argument("--port", type=int, default=8090)
     ui.add_argument("--classes", default=None,
                     help="comma-separated class names (default: the tasks' targets)")
+    ui.add_argument("--obb", action="store_true",
+                    help="oriented boxes: turn a box with [ and ] (Shift: finer); labels as "
+                         "four corners, for an OBB model (as `export --obb`)")
     ui.set_defaults(handler=_cmd_detector_label_ui)
 
 

@@ -6,6 +6,12 @@ a digit key, Enter saves and moves on. Labels land in the same Ultralytics layou
 `detector train` reads, one file per frame, written when saved, so stopping at any point
 keeps everything labelled so far; restarting resumes from the files on disk.
 
+With `obb` (`--obb`) the boxes are oriented: a dragged box can be turned ([ and ] on the
+page) and is saved as its four corners, `class x1 y1 x2 y2 x3 y3 x4 y4` normalised, the
+format `detector export --obb` writes and `detector train` builds an OBB model from
+(data.yaml says `boxes: obb`). One dataset folder holds one kind of box: a restart with
+the other kind is refused, since a training run reads every label file the same way.
+
 It listens on loopback only: labelling is local work and needs no token. A page on
 another site, open in the same browser, must not read the frames or write labels, so every
 request passes robograsp/http_guard.py first (Host, Origin, fetch metadata; label writes
@@ -20,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
+import yaml
 from aiohttp import web
 
 from robograsp.data.check import check_dataset
@@ -43,6 +50,41 @@ class LabelUIConfig:
     port: int = 8090
     seed: int = 0
     classes: tuple[str, ...] | None = None
+    obb: bool = False
+
+
+# Smallest box the page may save, as a share of the image's area: a click without a drag
+# gives a zero-area box, which Ultralytics would drop from training without a word.
+MIN_AREA = 1e-5
+
+
+def _shoelace(corners: list[tuple[float, float]]) -> float:
+    """Signed area of a polygon given in order around it."""
+    return 0.5 * sum(x0 * y1 - x1 * y0
+                     for (x0, y0), (x1, y1) in zip(corners, corners[1:] + corners[:1]))
+
+
+def _parse_box(b: object, n_classes: int, obb: bool) -> tuple[float, ...]:
+    """One box from the page, checked: `[class, cx, cy, w, h]`, or with `obb`
+    `[class, x1, y1, ..., x4, y4]`, every coordinate normalised to [0, 1] (Ultralytics drops
+    a label with any coordinate outside it, silently)."""
+    size = 9 if obb else 5
+    shape = "[class, x1, y1, x2, y2, x3, y3, x4, y4]" if obb else "[class, cx, cy, w, h]"
+    if not isinstance(b, list) or len(b) != size or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in b):
+        raise ConfigError(f"each box is {shape} (numbers)")
+    cls, *rest = (float(v) for v in b)
+    if int(cls) != cls or not 0 <= cls < n_classes:
+        raise ConfigError(f"class {cls} out of range 0..{n_classes - 1}")
+    if not all(0.0 <= v <= 1.0 for v in rest):  # NaN fails this too
+        raise ConfigError("box coordinates must be normalised to [0, 1]")
+    if obb:
+        corners = list(zip(rest[0::2], rest[1::2]))
+        if abs(_shoelace(corners)) < MIN_AREA:
+            raise ConfigError("an oriented box needs four corners around an area")
+    elif rest[2] * rest[3] < MIN_AREA:
+        raise ConfigError("box width and height must be > 0")
+    return (int(cls), *rest)
 
 
 class LabelSession:
@@ -58,10 +100,27 @@ class LabelSession:
         self.cfg = cfg
         self.names = cfg.classes or class_names_for(paths)
         self.refs: list[FrameRef] = sample_frames(paths, cfg.frames, 0.2, cfg.seed)
-        self.data_yaml = write_data_yaml(cfg.out, self.names)
+        self._refuse_other_box_kind(cfg)
+        self.data_yaml = write_data_yaml(cfg.out, self.names, cfg.obb)
         skipped = cfg.out / "skipped.json"
         self._skipped_file = skipped
         self.skipped: set[str] = set(json.loads(skipped.read_text())) if skipped.is_file() else set()
+
+    @staticmethod
+    def _refuse_other_box_kind(cfg: LabelUIConfig) -> None:
+        data = cfg.out / "data.yaml"
+        if not data.is_file():
+            return
+        try:
+            spec = yaml.safe_load(data.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{data}: not YAML ({exc})") from exc
+        was_obb = isinstance(spec, dict) and spec.get("boxes") == "obb"
+        if was_obb != cfg.obb:
+            kinds = ("axis-aligned", "oriented (--obb)")
+            raise ConfigError(
+                f"{data}: this folder holds {kinds[was_obb]} labels; label it "
+                f"{'with' if was_obb else 'without'} --obb, or choose another --out")
 
     def _label_path(self, ref: FrameRef) -> Path:
         return self.cfg.out / "labels" / ref.split / f"{ref.stem}.txt"
@@ -82,17 +141,10 @@ class LabelSession:
         return [[float(v) for v in line.split()] for line in path.read_text().splitlines()
                 if line.strip()]
 
-    def save(self, i: int, boxes: list[list[float]]) -> None:
-        parsed = []
-        for b in boxes:
-            if len(b) != 5:
-                raise ConfigError("each box is [class, cx, cy, w, h]")
-            cls, cx, cy, w, h = b
-            if int(cls) != cls or not 0 <= cls < len(self.names):
-                raise ConfigError(f"class {cls} out of range 0..{len(self.names) - 1}")
-            if not all(0.0 <= v <= 1.0 for v in (cx, cy, w, h)) or w <= 0 or h <= 0:
-                raise ConfigError("box centre and size must be normalised to [0, 1]")
-            parsed.append((int(cls), float(cx), float(cy), float(w), float(h)))
+    def save(self, i: int, boxes: object) -> None:
+        if not isinstance(boxes, list):
+            raise ConfigError("boxes must be a list")
+        parsed = [_parse_box(b, len(self.names), self.cfg.obb) for b in boxes]
         ref = self.refs[i]
         with EpisodeReader(ref.episode) as r:
             image = r.image(self.cfg.camera, ref.step)
@@ -118,7 +170,7 @@ class LabelSession:
         first_open = next((i for i, f in enumerate(frames)
                            if not f["labelled"] and not f["skipped"]), 0)
         return {"names": list(self.names), "frames": frames, "next": first_open,
-                "data": str(self.data_yaml)}
+                "data": str(self.data_yaml), "obb": self.cfg.obb}
 
 
 def make_app(session: LabelSession) -> web.Application:
