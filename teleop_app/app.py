@@ -321,13 +321,14 @@ class TeleopApp:
 
     # --- status -------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:
+        ready = self.robot.ready  # before the state, as the loop's link reads them
         state = self.robot.read_state()
         loop = self.loop.status()
         rec = self.recorder.status()
         twin = self.robot.twin
         links = {**self.robot.link_status(), **self.rig.link_status()}
         return {
-            "arm_connected": self.robot.ready,
+            "arm_connected": ready,
             "robot": self.robot.kind,
             "nodes": links,
             "camera_bad_frames": self.rig.bad_frames,  # refused bus frames, dropped

@@ -108,6 +108,7 @@ class Presence:
         self._on_change = on_change
         self._lock = threading.Lock()
         self._alive: set[str] = set()
+        self._since: dict[str, float] = {}  # token -> time.monotonic() it (re)appeared
         self.changes = 0
         # history=True: tokens declared before this subscriber are reported too.
         self._sub = session.liveliness().declare_subscriber(key, self._on_sample, history=True)
@@ -115,8 +116,15 @@ class Presence:
     def _on_sample(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr)
         alive = sample.kind == zenoh.SampleKind.PUT
+        now = time.monotonic()
         with self._lock:
-            (self._alive.add if alive else self._alive.discard)(name)
+            if alive:
+                if name not in self._alive:
+                    self._since[name] = now
+                self._alive.add(name)
+            else:
+                self._alive.discard(name)
+                self._since.pop(name, None)
             self.changes += 1
         if self._on_change is not None:
             self._on_change(name, alive)
@@ -124,6 +132,12 @@ class Presence:
     def alive(self, key: str | None = None) -> bool:
         with self._lock:
             return key in self._alive if key is not None else bool(self._alive)
+
+    def since(self, key: str) -> float | None:
+        """When (time.monotonic()) the token `key` appeared, or None while it is not alive:
+        what a node said before that came from an earlier life of it."""
+        with self._lock:
+            return self._since.get(key) if key in self._alive else None
 
     def alive_keys(self) -> set[str]:
         with self._lock:

@@ -96,8 +96,17 @@ class RemoteArm(ArmDriver):
 
     @property
     def ready(self) -> bool:
-        return (self._publisher is not None and self.alive and self._state is not None
-                and self._state.age() < self.stale_after)
+        """The node is there and has sent its state since it (re)appeared: a node that
+        restarts within `stale_after` must not count as ready on its earlier life's last
+        state, or the loop would re-seed from where the arm was, not where it is, and
+        command the arm back there."""
+        presence, state = self._presence, self._state
+        if self._publisher is None or presence is None or state is None:
+            return False
+        since = presence.since(self.keys.arm_alive(self.arm))
+        received = state.latest()
+        return (since is not None and received is not None and received.arrived >= since
+                and time.monotonic() - received.arrived < self.stale_after)
 
     def read(self) -> DriverReading:
         received = self._state.latest() if self._state is not None else None

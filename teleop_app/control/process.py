@@ -312,9 +312,14 @@ class LoopProcess:
 
     def _write_state(self) -> None:
         robot = self.robot
+        # `ready` before the state: a row saying "ready" then holds a state at least as new
+        # as the one that made the arm ready. The other way round, an arm node coming back
+        # between the two reads gave "ready" with its dead predecessor's last pose, and
+        # the loop re-seeded from it and commanded the arm back there.
+        ready = robot.ready
         state = robot.read_state()
         self._slots["state"].write(self._state_layout.pack(
-            ready=float(robot.ready), written=time.monotonic(), stamp=state.stamp,
+            ready=float(ready), written=time.monotonic(), stamp=state.stamp,
             gripper=state.gripper, ee=state.ee_pose.as_array(), q=state.q))
 
     # --- the link thread ----------------------------------------------------------------

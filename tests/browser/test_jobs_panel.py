@@ -56,7 +56,8 @@ def test_train_and_cancel_from_the_jobs_panel(teleop_app: Any, browser: Any) -> 
             done = _wait(lambda: (j := app.jobs.get(job.id)).state in ("done", "failed") and j,
                          240, "the quick training job to finish")
             assert done.state == "done" and done.progress == 1.0, app.jobs.log_tail(job.id)
-            page.get_by_text("done 100%").first.wait_for(state="visible", timeout=10_000)
+            # The panel refreshes at 2 Hz; a loaded machine has taken over 10 s to show it.
+            page.get_by_text("done 100%").first.wait_for(state="visible", timeout=30_000)
             page.get_by_role("cell", name=job.id).wait_for(state="visible", timeout=10_000)
             page.get_by_text("loss", exact=False).first.wait_for(timeout=5_000)
 

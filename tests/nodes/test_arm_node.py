@@ -17,6 +17,7 @@ from robograsp.bus.receiver import Inbox
 from robograsp.bus.session import BusConfig, open_session
 from robograsp.hardware.sim_arm import SimArmConfig, SimArmDriver
 from robograsp.nodes.arm_node import WATCHDOG_FAULT, ArmNode, ArmNodeConfig
+from robograsp.nodes.remote_arm import RemoteArm
 from robograsp.sim.robot_spec import load_robot_spec
 from tests.teleop_app.conftest import free_port
 
@@ -90,3 +91,49 @@ def test_bus_config_keeps_the_arm_off_the_lan_by_default() -> None:
         BusConfig(listen=("tcp/0.0.0.0:7447",))
     with pytest.raises(ConfigError, match="not a zenoh endpoint"):
         BusConfig(connect=("192.168.1.2:7447",))
+
+
+def test_a_restarted_arm_is_ready_only_on_state_from_its_new_life(bus) -> None:  # type: ignore[no-untyped-def]
+    """An arm node killed and back before its last state went stale: the app's RemoteArm
+    must not count it ready (and the loop must not re-seed) on the dead node's last pose,
+    or the loop would command the restarted arm back to where the old one was. Here the
+    second life is the bus protocol spoken by hand, so the moment between its token and
+    its first state can be held open; `stale_after` is 5 s so a loaded machine cannot
+    let the old state expire first and pass the check for the wrong reason."""
+    app, node_session, keys = bus
+    spec = load_robot_spec("rg6")
+    remote = RemoteArm(spec, app, keys, SimArmConfig("pick_big"), stale_after=5.0)
+    remote.start()
+    node = ArmNode(node_session, keys, SimArmDriver(spec, SimArmConfig("pick_big")),
+                   ArmNodeConfig("rg6"))
+    node.start()
+    try:
+        _wait(lambda: remote.ready)
+        home = remote.read().q.copy()
+        moved = home + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])
+        for _ in range(40):
+            remote.command(moved, 0.0)
+            time.sleep(0.01)
+        _wait(lambda: abs(remote.read().q[0] - moved[0]) < 0.02)
+        node.stop()  # the old life ends: token gone, no more state
+        _wait(lambda: not remote.alive)
+        assert not remote.ready
+        token = node_session.liveliness().declare_token(keys.arm_alive("rg6"))
+        try:
+            _wait(lambda: remote.alive)
+            # Alive again, and the old pose only 0.x s old: still not ready.
+            assert remote.read().q[0] == pytest.approx(moved[0], abs=0.02)
+            assert not remote.ready, "ready on the dead node's last state"
+            before = remote.dropped
+            remote.command(moved, 0.0)
+            assert remote.dropped == before + 1  # nothing sent to it yet
+            pub = node_session.declare_publisher(keys.arm_state("rg6"))
+            pub.put(ArmState(home, 0.0, 0, time.time()).encode())
+            _wait(lambda: remote.ready)
+            np.testing.assert_allclose(remote.read().q, home, atol=1e-9)
+            pub.undeclare()
+        finally:
+            token.undeclare()
+    finally:
+        node.stop()
+        remote.stop()
