@@ -10,20 +10,18 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-from diffusers import DDIMScheduler
 from torch import nn
 
 from robograsp.policies.config import PolicyConfig
+from robograsp.policies.ddim import DDIM
 from robograsp.policies.encoders import ObservationEncoder
 from robograsp.policies.transformer import TransformerForDiffusion
 
 
-def make_scheduler(cfg: PolicyConfig) -> DDIMScheduler:
-    # squaredcos_cap_v2 = the cosine schedule; epsilon prediction; samples clipped to the
-    # normalised action range [-1, 1].
-    return DDIMScheduler(num_train_timesteps=cfg.num_train_timesteps,
-                         beta_schedule="squaredcos_cap_v2", clip_sample=True,
-                         set_alpha_to_one=True, steps_offset=0, prediction_type="epsilon")
+def make_scheduler(cfg: PolicyConfig) -> DDIM:
+    # The cosine schedule; epsilon prediction; samples clipped to the normalised action
+    # range [-1, 1] (robograsp/policies/ddim.py).
+    return DDIM(cfg.num_train_timesteps, cfg.num_inference_steps)
 
 
 class DiffusionPolicyModel(nn.Module):
@@ -54,7 +52,7 @@ class DiffusionPolicyModel(nn.Module):
         tokens = self.encode(batch)
         noise = torch.randn(actions.shape, generator=generator, device=actions.device,
                             dtype=actions.dtype)
-        t = torch.randint(0, self.scheduler.config.num_train_timesteps, (actions.shape[0],),
+        t = torch.randint(0, self.scheduler.num_train_timesteps, (actions.shape[0],),
                           generator=generator, device=actions.device)
         noisy = self.scheduler.add_noise(actions, noise, t)
         return F.mse_loss(self.noise_net(noisy, t, tokens), noise)
@@ -88,17 +86,15 @@ class DiffusionPolicyModel(nn.Module):
         if guided:
             assert unconditional is not None and unconditional.shape == tokens.shape
             both = torch.cat([tokens, unconditional])  # one noise-net call for the two
-        # A scheduler per call: DDIMScheduler keeps the inference timesteps as state.
-        scheduler = make_scheduler(self.cfg)
-        scheduler.set_timesteps(self.cfg.num_inference_steps, device=tokens.device)
-        for t in scheduler.timesteps:
+        scheduler = self.scheduler
+        for t in scheduler.timesteps(tokens.device):
             if guided:
                 eps_box, eps_none = self.noise_net(torch.cat([x, x]), t.expand(2 * b),
                                                    both).chunk(2)
                 eps = eps_none + guidance * (eps_box - eps_none)
             else:
                 eps = self.noise_net(x, t.expand(b), tokens)
-            x = scheduler.step(eps, t, x, generator=generator).prev_sample
+            x = scheduler.step(eps, t, x)
         return x
 
 

@@ -19,12 +19,12 @@ from typing import Any
 import numpy as np
 import torch
 import torch.distributed as dist
-from diffusers.optimization import get_cosine_schedule_with_warmup
 from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from robograsp.policies import checkpoint
 from robograsp.policies.config import PolicyConfig, TrainConfig, config_from_dict, config_to_dict
+from robograsp.policies.ddim import cosine_with_warmup
 from robograsp.policies.dataset import PolicyDataset, find_episodes
 from robograsp.policies.ema import EMA
 from robograsp.policies.features import LOW_DIM_FIELDS
@@ -163,8 +163,7 @@ def _train(data: list[Path], policy_cfg: PolicyConfig, train_cfg: TrainConfig, o
     ema = EMA(model, train_cfg.ema_power, train_cfg.ema_max_decay)
     optimizer = torch.optim.AdamW(model.parameters(), lr=train_cfg.lr,
                                   betas=(0.9, 0.95), weight_decay=train_cfg.weight_decay)
-    scheduler = get_cosine_schedule_with_warmup(optimizer, train_cfg.warmup_steps,
-                                                train_cfg.steps)
+    scheduler = cosine_with_warmup(optimizer, train_cfg.warmup_steps, train_cfg.steps)
     step = 0
     if state is not None:
         model.load_state_dict(state["model"])
