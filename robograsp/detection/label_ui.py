@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -74,9 +75,11 @@ def _parse_box(b: object, n_classes: int, obb: bool) -> tuple[float, ...]:
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in b):
         raise ConfigError(f"each box is {shape} (numbers)")
     cls, *rest = (float(v) for v in b)
+    if not all(math.isfinite(v) for v in (cls, *rest)):  # int(inf) would raise past 400
+        raise ConfigError(f"each box is {shape} (finite numbers)")
     if int(cls) != cls or not 0 <= cls < n_classes:
         raise ConfigError(f"class {cls} out of range 0..{n_classes - 1}")
-    if not all(0.0 <= v <= 1.0 for v in rest):  # NaN fails this too
+    if not all(0.0 <= v <= 1.0 for v in rest):
         raise ConfigError("box coordinates must be normalised to [0, 1]")
     if obb:
         corners = list(zip(rest[0::2], rest[1::2]))

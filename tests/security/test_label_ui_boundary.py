@@ -98,6 +98,9 @@ def test_malformed_boxes_from_the_page_are_refused_and_write_nothing(
         json.dumps({"boxes": [[0, -0.1] + good[2:]]}),
         '{"boxes": [[0, NaN' + ", 0.5" * (n - 2) + "]]}",  # Python's json reads NaN ...
         '{"boxes": [[0, Infinity' + ", 0.5" * (n - 2) + "]]}",  # ... and Infinity
+        '{"boxes": [[Infinity' + ", 0.5" * (n - 1) + "]]}",    # as a class: int() overflows
+        '{"boxes": [[NaN' + ", 0.5" * (n - 1) + "]]}",
+        '{"boxes": [[1e400' + ", 0.5" * (n - 1) + "]]}",       # read as infinity
         json.dumps({"boxes": [[0] + [0.5] * (n - 1) if obb  # no area: a click, not a drag
                               else [0, 0.5, 0.5, 0.0, 0.2]]}),
         json.dumps({"boxes": {"0": good}}),                # not a list
