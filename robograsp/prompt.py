@@ -51,6 +51,10 @@ class PromptBox:
     def from_corners(cls, a: tuple[float, float], b: tuple[float, float], label: int,
                      width: int, height: int, source: str = "drawn") -> PromptBox:
         """The box spanned by two corners, clipped to the image."""
+        if not np.all(np.isfinite([*a, *b])):
+            # A hostile or broken client's NaN would pass every comparison below and reach
+            # the policy as its prompt.
+            raise PromptError(f"prompt box corners must be finite numbers, got {a}, {b}")
         x0, x1 = sorted((float(np.clip(a[0], 0, width)), float(np.clip(b[0], 0, width))))
         y0, y1 = sorted((float(np.clip(a[1], 0, height)), float(np.clip(b[1], 0, height))))
         if x1 - x0 < MIN_BOX_PX or y1 - y0 < MIN_BOX_PX:

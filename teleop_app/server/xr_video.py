@@ -145,7 +145,7 @@ class XRVideo:
                 try:
                     answer = json.loads(msg.data)
                     frame_id = int(answer["id"])
-                except (ValueError, KeyError, TypeError):
+                except (ValueError, KeyError, TypeError, OverflowError):  # {"id": 1e400}
                     break
                 arrived = sent.pop(frame_id, None)
                 if arrived is None:

@@ -52,6 +52,11 @@ def test_prompt_box_pixels_and_grasp_box() -> None:
     assert clipped.pixels() == (0, 0, W, H)
     with pytest.raises(PromptError, match="too small"):
         PromptBox.from_corners((10.0, 10.0), (11.0, 50.0), 0, W, H)
+    for bad in (float("nan"), float("inf"), -float("inf")):
+        with pytest.raises(PromptError, match="finite"):
+            PromptBox.from_corners((bad, 10.0), (200.0, 150.0), 0, W, H)
+        with pytest.raises(PromptError, match="finite"):
+            PromptBox.from_corners((10.0, 10.0), (200.0, bad), 0, W, H)
 
 
 def test_click_picks_the_smallest_detection_under_it() -> None:
