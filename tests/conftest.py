@@ -33,24 +33,6 @@ import sitecustomize as _netguard  # noqa: E402  (the folder above, not site's)
 _netguard.install()
 
 
-def _share_the_cores() -> None:
-    """Each xdist worker gets its share of the cores for torch's threads. Two workers
-    with two threads each on two cores oversubscribe them: small-batch training in the
-    tests then spends its time in threads waiting for a core (a step of the quick model
-    took 92 ms with 2 threads and 78 ms with 1 beside two busy processes).
-    ROBOGRASP_TEST_TORCH_THREADS overrides it; child processes keep their own settings."""
-    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
-    threads = os.environ.get("ROBOGRASP_TEST_TORCH_THREADS")
-    if threads is None and workers <= 1:
-        return
-    import torch
-
-    torch.set_num_threads(int(threads) if threads else max(1, (os.cpu_count() or 1) // workers))
-
-
-_share_the_cores()
-
-
 @pytest.fixture(autouse=True)
 def _loopback_only() -> Iterator[None]:
     """Fail the test that (or whose child processes) tried to reach a non-loopback address."""
