@@ -101,10 +101,14 @@ def train_policy(data: list[Path], policy_cfg: PolicyConfig, train_cfg: TrainCon
     """Train (or with `resume`, continue) a policy in run folder `out`."""
     t_start = time.perf_counter()
     rank, dev = _init_distributed(device)
+    # `num_threads` is this run's setting, not the caller's: torch's thread count is
+    # process-wide, and an app or a test that trains in-process keeps its own afterwards.
+    threads = torch.get_num_threads()
     try:
         return _train(data, policy_cfg, train_cfg, out, resume, dev, rank, backbone_weights,
                       include_failures, progress, t_start)
     finally:
+        torch.set_num_threads(threads)
         if rank.world > 1:
             dist.destroy_process_group()
 

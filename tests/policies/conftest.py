@@ -3,6 +3,7 @@ two-demo policy trained on two of them once, in the pytest cache."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,21 @@ import pytest
 
 from robograsp.collect import CollectConfig, collect
 from tests.cached import cached_build
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread() -> Iterator[None]:
+    """Each test here trains in-process on one torch thread, then gives the worker its
+    setting back. Two xdist workers on two cores, each with torch's default of a thread per
+    core, left these small-batch trainings waiting on each other's threads: this folder took
+    400 s on 2 workers with 2 threads each and 289 s with 1 (2026-12-23). Only here: the
+    app tests' in-process detector kept up with 2 threads and not with 1."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="session")
