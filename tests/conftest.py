@@ -44,6 +44,24 @@ def _loopback_only() -> Iterator[None]:
     assert not tried, f"this test tried to reach beyond loopback:\n{tried}"
 
 
+@pytest.fixture(autouse=True)
+def _normal_scheduling() -> Iterator[None]:
+    """Fail the test that left this process's main thread under a real-time policy, and put
+    it back. Every process a test starts afterwards inherits the policy: a worker left at
+    SCHED_FIFO 99 (PyAV's AV1 encoder did that, tests/data/test_video_scheduling.py) runs
+    its later loop processes, training jobs and Chromium above every control loop on the
+    machine, and the other worker's tests fail for no reason of their own."""
+    if not hasattr(os, "sched_getscheduler"):
+        yield
+        return
+    yield
+    policy, priority = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    if policy != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        pytest.fail(f"this test left the test process under scheduling policy {policy} "
+                    f"(priority {priority}); every process started from it would inherit it")
+
+
 @pytest.fixture(scope="session")
 def rg6() -> RobotSpec:
     return load_robot_spec("rg6")

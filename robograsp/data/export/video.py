@@ -6,10 +6,19 @@ frame i has pts i in a 1/fps time base, so its timestamp is exactly i / fps.
 
 Rollout videos (`robograsp.evaluation.video.write_video`) use the same writer: H.264
 yuv420p is what every browser plays (OpenCV's mp4v, MPEG-4 Part 2, is not).
+
+Every encoder call runs under `_scheduling_kept`: PyAV's AV1 encoder (SVT-AV1), run as
+root, puts the calling thread and the ~40 threads it starts under SCHED_FIFO 99 and leaves
+them there (PyAV 18.1.1, measured on the lab machines). Every thread and process started later
+from that thread inherits it: an export or evaluation run as root on the robot's PC would
+encode above the control loop (SCHED_FIFO 10), and any program it starts would too.
 """
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from fractions import Fraction
 from pathlib import Path
 
@@ -22,6 +31,48 @@ CODECS = {"h264": "libx264", "av1": "libsvtav1"}
 # The `video.codec` LeRobot records in info.json (PyAV's codec canonical_name on read).
 CANONICAL = {"h264": "h264", "av1": "av1"}
 PIX_FMT = "yuv420p"
+
+
+_REALTIME = tuple(getattr(os, name) for name in ("SCHED_FIFO", "SCHED_RR") if hasattr(os, name))
+
+
+def _realtime_threads() -> set[int]:
+    """This process's threads under a real-time policy (Linux; empty elsewhere)."""
+    found = set()
+    try:
+        tids = os.listdir("/proc/self/task")
+    except OSError:
+        return found
+    for tid in tids:
+        try:
+            if os.sched_getscheduler(int(tid)) in _REALTIME:
+                found.add(int(tid))
+        except OSError:
+            pass  # the thread ended meanwhile
+    return found
+
+
+@contextmanager
+def _scheduling_kept() -> Iterator[None]:
+    """Undo what an encoder call did to scheduling: the calling thread gets its own policy
+    back, and a thread of this process that turned real-time during the call (an encoder's
+    worker) goes back to SCHED_OTHER. Threads that were real-time before (the app's loop
+    link) are left alone."""
+    if not hasattr(os, "sched_getscheduler"):
+        yield
+        return
+    policy, priority = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    before = _realtime_threads()
+    try:
+        yield
+    finally:
+        if (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) != (policy, priority):
+            os.sched_setscheduler(0, policy, os.sched_param(priority))
+        for tid in _realtime_threads() - before:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            except OSError:
+                pass  # ended meanwhile
 
 
 def codec_options(codec: str, gop: int = 2, crf: int = 30) -> dict[str, str]:
@@ -76,16 +127,21 @@ class VideoWriter:
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
         frame.pts = self.frames
         frame.time_base = self._time_base
-        self._container.mux(self._stream.encode(frame))
+        with _scheduling_kept():  # the first call opens the encoder
+            packets = self._stream.encode(frame)
+        self._container.mux(packets)
         self.frames += 1
 
     def close(self) -> None:
         if self._container is None:
             return
         try:
-            self._container.mux(self._stream.encode(None))
+            with _scheduling_kept():
+                packets = self._stream.encode(None)
+            self._container.mux(packets)
         finally:
-            self._container.close()
+            with _scheduling_kept():
+                self._container.close()
             self._container = None
 
     def __enter__(self) -> VideoWriter:  # noqa: PYI034  (3.10 has no typing.Self)
