@@ -93,10 +93,13 @@ def test_the_wrist_slider_turns_the_wrist_in_a_wrist_yaw_task_only(tmp_path: Pat
             time.sleep(0.02)
         assert arm_deg() == pytest.approx(-30.0, abs=1.0)
         app.session.reset_scene("pick_big", "big_block")  # a top-down task: home, disabled
-        deadline = time.monotonic() + 2.0
-        while not dash.wrist.disabled and time.monotonic() < deadline:
+        # A command the loop computed before the reset can still land after it and turn the
+        # wrist back a little (seen: 0.84 deg on a loaded machine) until the next ticks take
+        # it home: wait for the arm, bounded, rather than reading it once.
+        deadline = time.monotonic() + 10.0
+        while not (dash.wrist.disabled and abs(arm_deg()) < 0.5) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert dash.wrist.disabled and abs(arm_deg()) < 0.5
+        assert dash.wrist.disabled and abs(arm_deg()) < 0.5, arm_deg()
         assert dash.wrist.value == 0.0  # follows the arm back to top-down
     finally:
         app.stop()
