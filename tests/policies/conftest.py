@@ -19,8 +19,8 @@ def _one_torch_thread() -> Iterator[None]:
     """Each test here trains in-process on one torch thread, then gives the worker its
     setting back. Two xdist workers on two cores, each with torch's default of a thread per
     core, left these small-batch trainings waiting on each other's threads: this folder took
-    400 s on 2 workers with 2 threads each and 289 s with 1 (2026-12-23). Only here: the
-    app tests' in-process detector kept up with 2 threads and not with 1."""
+    400 s on 2 workers with 2 threads each and 289 s with 1 (2026-12-23). Only here: other
+    folders run torch in the app's own threads (the live detector), at torch's default."""
     import torch
 
     threads = torch.get_num_threads()

@@ -9,9 +9,10 @@ yuv420p is what every browser plays (OpenCV's mp4v, MPEG-4 Part 2, is not).
 
 Every encoder call runs under `_scheduling_kept`: PyAV's AV1 encoder (SVT-AV1), run as
 root, puts the calling thread and the ~40 threads it starts under SCHED_FIFO 99 and leaves
-them there (PyAV 18.1.1, measured on the lab machines). Every thread and process started later
-from that thread inherits it: an export or evaluation run as root on the robot's PC would
-encode above the control loop (SCHED_FIFO 10), and any program it starts would too.
+them there (PyAV 18.1.1, measured on the lab machines; H.264 does not). Every thread and
+process started later from that thread inherits it: an AV1 export run as root on the
+robot's PC would encode above the control loop (SCHED_FIFO 10), and so would whatever it
+started afterwards.
 """
 
 from __future__ import annotations
