@@ -228,9 +228,12 @@ def test_an_angle_reading_policy_runs_in_the_app_on_its_oriented_live_detector(
                         detector=weights)
         try:
             app.runner.start(RunConfig(run, box="detector", record=True))
+            # Five policy steps and five recorded frames: frames are recorded at the camera
+            # rate, so on a loaded machine the episode had 4 when the fifth step was taken.
             deadline = time.monotonic() + 60
             while time.monotonic() < deadline and not (
-                    app.runner.state == "error" or app.runner.policy_steps >= 5):
+                    app.runner.state == "error"
+                    or (app.runner.policy_steps >= 5 and app.status()["frames"] >= 5)):
                 time.sleep(0.05)
             if works:  # the live detector's rotated box reaches the policy
                 assert app.runner.policy_steps >= 5, app.runner.error
