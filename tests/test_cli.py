@@ -121,3 +121,16 @@ def test_headless_opencv_imports_without_a_display() -> None:
                           env=env, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "NONE", "the GUI build of OpenCV won: reinstall the headless one"
+
+
+def test_the_command_line_loads_torch_only_for_the_commands_that_need_it() -> None:
+    """Every `robograsp` command parses the whole command line first: an import of torch
+    there (through `robograsp eval`'s default seed) took `robograsp --help`, `collect` and
+    `dataset check` 5 s to start instead of half a second."""
+    probe = ("import sys; from robograsp.cli import build_parser; build_parser(); "
+             "print(' '.join(m for m in ('torch', 'ultralytics') "
+             "if m in sys.modules))")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == [], f"building the parser imported {proc.stdout.strip()}"

@@ -6,10 +6,12 @@ import argparse
 import json
 from pathlib import Path
 
-from robograsp.evaluation.evaluate import DEFAULT_SEED
 from robograsp.evaluation.reproduce_plan import TASKS
 from robograsp.policies.config import BOX_CONDITIONING
 from robograsp.tasks.registry import TASK_NAMES
+# Not from evaluation.evaluate, which imports torch, MuJoCo and the detector: every
+# `robograsp` command parses this module, and most of them need none of those.
+from robograsp.tasks.seeding import DEFAULT_EVAL_SEED as DEFAULT_SEED
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:

@@ -34,12 +34,10 @@ from robograsp.sim.robot_spec import load_robot_spec
 from robograsp.sim.scene import SceneConfig
 from robograsp.sim.twin import Twin
 from robograsp.tasks.registry import get_task
-from robograsp.tasks.seeding import draw_scene
+from robograsp.tasks.seeding import DEFAULT_EVAL_SEED, draw_scene
 from robograsp.tasks.spec import PLACEMENT_SPLITS, Placement
 
-# Evaluation scenes come from the `eval` placement stream, which no demonstration source
-# draws from (robograsp/tasks/seeding.py), whatever seed either side is given.
-DEFAULT_SEED = 1000
+DEFAULT_SEED = DEFAULT_EVAL_SEED
 
 
 @dataclass(frozen=True)

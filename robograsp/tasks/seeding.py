@@ -29,6 +29,9 @@ if TYPE_CHECKING:
 
 # Arbitrary distinct tags; changing one re-draws every scene of that stream.
 STREAMS = {"demo": 0xDE30, "eval": 0xE7A1, "held-out": 0x4E1D}
+# `robograsp eval --seed`'s default. Evaluation scenes come from the `eval` (or `held-out`)
+# stream, which no demonstration source draws from, whatever seed either side is given.
+DEFAULT_EVAL_SEED = 1000
 
 
 def placement_rng(stream: str, seed: int, episode: int) -> np.random.Generator:
