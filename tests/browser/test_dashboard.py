@@ -60,9 +60,10 @@ def test_record_episode_from_dashboard(teleop_app: Any, browser: Any, tmp_path: 
         start = page.get_by_role("button", name="Start recording")
         start.wait_for(state="visible", timeout=30_000)
         # Both camera feeds (front, wrist) show real frames, not the black placeholder.
+        # 30 s, as for the page itself: 15 s ran out once on a fresh clone's loaded run.
         page.wait_for_function(
             f"(() => {{ const b = ({IMAGE_BRIGHTNESS})(); "
-            "return b.length >= 2 && b.every((v) => v > 10); })()", timeout=15_000)
+            "return b.length >= 2 && b.every((v) => v > 10); })()", timeout=30_000)
 
         start.click()
         app.wait_for(lambda s: s["recording"] and s["frames"] > 5, timeout=10.0,
