@@ -373,7 +373,7 @@ class TeleopApp:
             "frames": rec.frames,
             "dropped_frames": rec.dropped,
             "episode_seconds": round(rec.seconds, 2),
-            "episodes_saved": len(self.recorder.saved),
+            "episodes_saved": rec.saved,
             "last_saved": str(rec.last_saved) if rec.last_saved else None,
             "error": rec.error,
             "recorder_state": rec.state,  # "writer stalled" when the writer stops answering

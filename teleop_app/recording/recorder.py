@@ -81,6 +81,7 @@ class RecorderStatus:
     frames: int
     dropped: int
     seconds: float
+    saved: int  # episodes saved this session; last_saved is the newest of them
     last_saved: Path | None
     error: str | None
     state: str
@@ -251,6 +252,11 @@ class Recorder:
             self._process.close(timeout=2.0)
 
     def status(self) -> RecorderStatus:
+        # The count before the path: a save sets last_saved, then appends to `saved`, so a
+        # count that includes an episode comes with its path (read apart, a status taken
+        # mid-save showed the new count beside the previous path: None after a first save).
+        saved = len(self.saved)
+        last_saved = self.last_saved
         episode = self._current or self._shown
         stalled = self.writer_stalled
         recording = self._current is not None and not stalled
@@ -260,7 +266,7 @@ class Recorder:
             recording=recording, frames=episode.frames if episode else 0,
             dropped=episode.dropped if episode else 0,
             seconds=time.monotonic() - episode.started if recording and episode else 0.0,
-            last_saved=self.last_saved, error=self.error, state=state,
+            saved=saved, last_saved=last_saved, error=self.error, state=state,
             writer_stalled=stalled)
 
     # --- the recorder thread --------------------------------------------------------------
