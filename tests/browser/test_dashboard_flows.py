@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import re
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -368,6 +369,22 @@ def test_replay_of_a_saved_episode(app: RunningApp, tab: Tab) -> None:
 
     live = [front_distance()]
     assert live[0] is not None and live[0] > FAR, f"the live feed already looks lifted: {live}"
+    # The episode was recorded in the scene now loaded: the 3D view replays it too (the
+    # target's frame, as sent to every tab). Its height is sampled on the server from the
+    # click on: the page's feed lags the replay, and on a loaded run the replay had ended,
+    # the target back on the table, by the time the page first showed it up.
+    twin = app.app.robot.twin
+    frame = app.app.dashboard.view._frames[twin.model.body(twin.target).id]
+    rest = float(_objects(app)[twin.target][2])  # live: the target on the table
+    heights: list[float] = []
+    sampling = threading.Event()
+
+    def sample_heights() -> None:
+        while not sampling.wait(0.01):
+            heights.append(float(frame.position[2]))
+
+    sampler = threading.Thread(target=sample_heights, daemon=True)
+    sampler.start()
     tab.click("Replay")
     progress = tab.page.get_by_role("button", name="Stop replay (", exact=False)
     progress.wait_for(state="visible", timeout=5_000)
@@ -383,19 +400,17 @@ def test_replay_of_a_saved_episode(app: RunningApp, tab: Tab) -> None:
     _wait(shows_the_target_up, n / 10.0 + 5.0,
           lambda: f"the front feed to show {lifted.name} (differing pixels: live {live}, "
                   f"during the replay {[round(d, 4) for d in seen]})", interval=0.1)
-    # The episode was recorded in the scene now loaded: the 3D view replays it too (the
-    # target's frame, as sent to every tab, is up in the air).
-    twin = app.app.robot.twin
-    frame = app.app.dashboard.view._frames[twin.model.body(twin.target).id]
-    rest = float(_objects(app)[twin.target][2])  # live: the target on the table
-    _wait(lambda: float(frame.position[2]) > rest + LIFT_HEIGHT, n / 10.0 + 5.0,
-          lambda: f"the 3D view to show the target up (z {float(frame.position[2]):.3f})")
     assert re.fullmatch(rf"Stop replay \(\d+/{n}\)", label), (
         f"the Replay button should count {lifted.name}'s {n} frames, says {label!r}")
     tab.see(f"replaying {lifted.name}")
     # The replay runs to its end: the button says Replay again, and the feed is live.
     tab.page.get_by_role("button", name="Replay", exact=True).wait_for(
         state="visible", timeout=(n / 10.0 + 10.0) * 1000)
+    sampling.set()
+    sampler.join(2)
+    assert heights and max(heights) > rest + LIFT_HEIGHT, (
+        f"the 3D view never showed the target up during the replay (rest z {rest:.3f}, "
+        f"highest z {max(heights, default=float('nan')):.3f})")
     _wait(lambda: ((d := front_distance()) is not None and d > FAR), 5.0,
           "the live feed to come back after the replay")
     assert app.app.dashboard.player.error is None
