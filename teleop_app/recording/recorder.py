@@ -81,7 +81,7 @@ class RecorderStatus:
     frames: int
     dropped: int
     seconds: float
-    saved: int  # episodes saved this session; last_saved is the newest of them
+    saved: int  # episodes saved this session (less any moved to the trash)
     last_saved: Path | None
     error: str | None
     state: str
@@ -124,6 +124,9 @@ class Recorder:
         self._closed = False
         self._aborted = False  # close() killed the writer: nothing new is opened
         self.last_saved: Path | None = None
+        # last_saved and `saved` change, and are read, together under it: read apart, a
+        # status taken mid-save showed the new count beside the previous file.
+        self._saved_lock = threading.Lock()
         self.saved: list[Path] = []
         self.quarantined: list[Path] = []
         self.error: str | None = None
@@ -252,11 +255,8 @@ class Recorder:
             self._process.close(timeout=2.0)
 
     def status(self) -> RecorderStatus:
-        # The count before the path: a save sets last_saved, then appends to `saved`, so a
-        # count that includes an episode comes with its path (read apart, a status taken
-        # mid-save showed the new count beside the previous path: None after a first save).
-        saved = len(self.saved)
-        last_saved = self.last_saved
+        with self._saved_lock:
+            saved, last_saved = len(self.saved), self.last_saved
         episode = self._current or self._shown
         stalled = self.writer_stalled
         recording = self._current is not None and not stalled
@@ -364,8 +364,9 @@ class Recorder:
             except RoboGraspError as exc:  # closed and complete but not published
                 self.error = f"saving failed: {exc}"
                 return
-            episode.result = self.last_saved = path
-            self.saved.append(path)
+            with self._saved_lock:
+                episode.result = self.last_saved = path
+                self.saved.append(path)
         finally:
             self._finish(episode)
 
