@@ -34,10 +34,9 @@ from robograsp.sim.robot_spec import load_robot_spec
 from robograsp.sim.scene import SceneConfig
 from robograsp.sim.twin import Twin
 from robograsp.tasks.registry import get_task
-from robograsp.tasks.seeding import DEFAULT_EVAL_SEED, draw_scene
+from robograsp.tasks.seeding import DEFAULT_EVAL_SEED as DEFAULT_SEED
+from robograsp.tasks.seeding import draw_scene
 from robograsp.tasks.spec import PLACEMENT_SPLITS, Placement
-
-DEFAULT_SEED = DEFAULT_EVAL_SEED
 
 
 @dataclass(frozen=True)
