@@ -109,6 +109,10 @@ def test_teleop_app_sim_prints_urls_serves_status_and_quits_on_sigterm(tmp_path:
         browser = urllib.request.build_opener(urllib.request.HTTPCookieProcessor())
         with browser.open(f"http://127.0.0.1:{ports[0]}/?token={token}") as r:
             assert r.status == 200 and "token" not in r.url
+        # torch loads with the first policy run, not with the app: it cost every start
+        # about 2.5 s (the policy runner imported the checkpoint module, and torch with it).
+        mapped = Path(f"/proc/{proc.pid}/maps").read_text()
+        assert "libtorch" not in mapped, "teleop-app loaded torch before any policy run"
     finally:
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=20) == 0

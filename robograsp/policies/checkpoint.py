@@ -17,12 +17,13 @@ import os
 import pickle
 import warnings
 from pathlib import Path
-from typing import Any
-
-import torch
+from typing import TYPE_CHECKING, Any
 
 from robograsp.errors import ConfigError
 from robograsp.unpickle import refusal
+
+if TYPE_CHECKING:
+    import torch
 
 FORMAT = "robograsp-policy"
 VERSION = 1
@@ -48,6 +49,10 @@ def resolve(path: str | Path) -> Path:
 
 def save(state: dict[str, Any], run_dir: Path, step: int) -> Path:
     """Write step_N.pt atomically and point last.pt at it; returns the step file."""
+    # torch is imported where a file is written or read, not with the module: the app
+    # (teleop-app) names checkpoints and run folders at start-up without loading torch.
+    import torch
+
     ckpt_dir = run_dir / CHECKPOINT_DIR
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     state = {"format": FORMAT, "version": VERSION, **state}
@@ -65,6 +70,8 @@ def save(state: dict[str, Any], run_dir: Path, step: int) -> Path:
 def load(path: str | Path, expect_policy: str | None = None,
          map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Load and validate a checkpoint; `expect_policy` ("dp"/"robograsp") must match."""
+    import torch
+
     p = resolve(path)
     try:
         # weights_only: tensors and plain values only. A pickle that names any other

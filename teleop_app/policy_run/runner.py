@@ -38,7 +38,6 @@ from robograsp.data.schema import NO_BOX
 from robograsp.errors import ConfigError, RoboGraspError
 from robograsp.geometry import FloatArray
 from robograsp.policies import checkpoint
-from robograsp.policies.policy import Policy, PolicyObservation
 from robograsp.sim.observe import Observation
 from robograsp.sim.scene import FRONT_CAMERA
 from teleop_app.control.loop import Plan
@@ -46,6 +45,7 @@ from teleop_app.timing import FixedRate
 
 if TYPE_CHECKING:
     from robograsp.detection.detector import GraspDetector
+    from robograsp.policies.policy import Policy, PolicyObservation
     from teleop_app.control.loop import ControlLoop
     from teleop_app.control.process import LoopProcess
     from teleop_app.devices.rig import CameraRig
@@ -229,7 +229,11 @@ class PolicyRunner:
         session = self.session
         recording = False
         try:
+            # torch and the policy load with the first run, not with the app: most sessions
+            # only teleoperate, and `teleop-app` starts about 2.5 s sooner without them.
             import torch
+
+            from robograsp.policies.policy import Policy
 
             torch.set_num_threads(config.num_threads)
             # Frames are encoded as they come, while the chunk executes: the arm then waits
@@ -392,6 +396,8 @@ class PolicyRunner:
             raise PolicyRunError(f"policy {policy.path} needs cameras {missing} the rig "
                                  f"does not have ({', '.join(snapshot.images)})")
         images = {c: snapshot.images[c] for c in policy.config.cameras}
+        from robograsp.policies.policy import PolicyObservation  # loaded by _run already
+
         return PolicyObservation(images, np.asarray(snapshot.ee_pose), float(snapshot.gripper),
                                  box, names, obb)
 
