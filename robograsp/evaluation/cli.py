@@ -46,6 +46,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         preset = replace(preset, box_conditioning=args.box_conditioning)
     if args.box_angle:
         preset = replace(preset, box_angle=True)
+    if args.box_grasp_type:
+        preset = replace(preset, box_grasp_type=True)
     report = Pipeline(args.out, preset, tuple(args.tasks)).run()
     print(report)
     return 0
@@ -100,4 +102,7 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--box-angle", action="store_true",
                    help="on wrist-yaw tasks (pick_cup_yaw) RoboGrasp also reads the box's "
                    "angle (train --box-angle), from an oriented detector (export --obb)")
+    r.add_argument("--box-grasp-type", action="store_true",
+                   help="RoboGrasp also reads the grasp strategy of the box's class "
+                   "(train --box-grasp-type)")
     r.set_defaults(handler=_cmd_reproduce)

@@ -227,6 +227,8 @@ class Pipeline:
             args += ["--box-conditioning", self.preset.box_conditioning]
             if self.preset.reads_angle(task):
                 args.append("--box-angle")
+            if self.preset.box_grasp_type:
+                args.append("--box-grasp-type")
         if self.preset.policy_steps is not None:
             args += ["--steps", str(self.preset.policy_steps)]
         if run.exists() and (run / "checkpoints" / "last.pt").exists():

@@ -50,7 +50,8 @@ class ReproducePreset:
     each); box_conditioning: RoboGrasp's `train --box-conditioning` (sum: the paper's);
     box_angle: on wrist-yaw tasks (`reads_angle`), RoboGrasp also reads the box's angle
     (`train --box-angle`), so their detector is an oriented one (`detector export --obb`)
-    and its labels carry `grasp_obb_pred`."""
+    and its labels carry `grasp_obb_pred`; box_grasp_type: RoboGrasp also reads the grasp
+    strategy of the box's class on every task (`train --box-grasp-type`)."""
 
     name: str
     demo_scale: float
@@ -69,6 +70,7 @@ class ReproducePreset:
     detector_task_epochs: tuple[tuple[str, int], ...] = ()
     box_conditioning: str = "sum"
     box_angle: bool = False
+    box_grasp_type: bool = False
 
     def reads_angle(self, task: str) -> bool:
         """RoboGrasp reads the box's angle on `task`: box_angle, on a wrist-yaw task (a

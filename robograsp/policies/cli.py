@@ -28,6 +28,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     policy_cfg = with_overrides(chosen.policy, box_source=args.box_source,
                                 box_conditioning=args.box_conditioning,
                                 box_angle=True if args.box_angle else None,
+                                box_grasp_type=True if args.box_grasp_type else None,
                                 num_inference_steps=args.inference_steps)
     train_cfg = with_overrides(chosen.train, steps=args.steps, batch_size=args.batch_size,
                                lr=args.lr, seed=args.seed, num_threads=args.threads,
@@ -77,6 +78,9 @@ def add_policy_commands(sub: argparse._SubParsersAction) -> None:
                    help="RoboGrasp also reads the grasp box's angle (wrist-yaw tasks): needs "
                    "oriented boxes, grasp_obb (gt) or grasp_obb_pred (an oriented detector's "
                    "labels), and the same at run time")
+    t.add_argument("--box-grasp-type", action="store_true",
+                   help="RoboGrasp also reads the grasp strategy of the box's class (handle, "
+                   "wall, diameter), shared by every class grasped that way")
     t.add_argument("--inference-steps", type=int, default=None, help="DDIM steps at act()")
     t.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: cuda if any)")
     t.add_argument("--threads", type=int, default=None,

@@ -47,6 +47,11 @@ class PolicyConfig:
         wherever the box comes from: `grasp_obb` (gt) or `grasp_obb_pred` (pred) in the
         episodes, an oriented detector or the twin's ground truth at run time. A prompt is
         drawn axis-aligned and gives orientation 0.
+    box_grasp_type: the box features also carry the grasp strategy of the box's class
+        (handle, wall or diameter: robograsp.tasks.registry.grasp_strategy), so what a
+        policy learns for one class carries to the others grasped the same way (the
+        few-shot cups of PickCup share the strategy of a cup with ten times the demos).
+        The class -> strategy map is stored in the checkpoint.
     """
 
     policy: str = "robograsp"
@@ -71,6 +76,7 @@ class PolicyConfig:
     box_dropout: float = 0.1
     box_conditioning: str = "sum"
     box_angle: bool = False
+    box_grasp_type: bool = False
     num_train_timesteps: int = 100
     num_inference_steps: int = 10
 

@@ -20,11 +20,13 @@ from tqdm import tqdm
 from robograsp.data import schema
 from robograsp.data.layout import episode_files
 from robograsp.data.reader import EpisodeReader
-from robograsp.errors import ConfigError, EpisodeError
+from robograsp.errors import ConfigError, EpisodeError, TaskError
 from robograsp.policies.config import PolicyConfig
 from robograsp.policies.features import (box_feature_dim, box_features, center_crop, low_dim,
                                          random_crop, resize_image)
 from robograsp.policies.normalizer import MinMaxNormalizer
+from robograsp.tasks.objects import GRASP_STRATEGIES
+from robograsp.tasks.registry import grasp_strategy
 
 
 class DatasetError(ConfigError):
@@ -131,9 +133,13 @@ class PolicyDataset:
         self.fingerprint = fingerprint.hexdigest()[:16]
         # Boxes were loaded as raw 6-vectors; map class ids into the shared vocabulary now
         # that it is complete.
+        self.class_strategies = (self._strategies(metas) if cfg.box_grasp_type else None)
+        strategies = (None if self.class_strategies is None else
+                      [GRASP_STRATEGIES.index(s) for s in self.class_strategies])
         for ep, (_, names) in zip(self.episodes, metas):
             index = [self.class_names.index(n) for n in names]
-            ep.boxes = box_features(ep.boxes, index, len(self.class_names), ep.obbs)
+            ep.boxes = box_features(ep.boxes, index, len(self.class_names), ep.obbs,
+                                    strategies)
             ep.obbs = None  # folded into the features
         self.low_dim_normalizer = MinMaxNormalizer.fit(
             np.concatenate([e.low_dim for e in self.episodes]))
@@ -141,6 +147,19 @@ class PolicyDataset:
             np.concatenate([e.actions for e in self.episodes]))
         self._index = np.array([(e, t) for e, ep in enumerate(self.episodes)
                                 for t in range(len(ep))], dtype=np.int64)
+
+    def _strategies(self, metas: list[tuple[Path, Sequence[str]]]) -> list[str]:
+        """The grasp strategy of every vocabulary class; a class with none is an error that
+        names an episode carrying it."""
+        out = []
+        for name in self.class_names:
+            try:
+                out.append(grasp_strategy(name))
+            except TaskError as exc:
+                path = next(p for p, names in metas if name in names)
+                raise EpisodeError(path, f"{exc}; box_grasp_type needs a strategy for "
+                                   "every class") from None
+        return out
 
     def _check_consistent(self, reader: EpisodeReader) -> None:
         meta = reader.meta
@@ -177,7 +196,8 @@ class PolicyDataset:
 
     @property
     def box_dim(self) -> int:
-        return box_feature_dim(len(self.class_names), self.cfg.box_angle)
+        return box_feature_dim(len(self.class_names), self.cfg.box_angle,
+                               self.cfg.box_grasp_type)
 
     @property
     def action_dim(self) -> int:

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from robograsp.data.schema import GRASP_BOX_FIELDS, OBB_FIELDS
+from robograsp.tasks.objects import GRASP_STRATEGIES
 
 LOW_DIM_FIELDS = ("ee_x", "ee_y", "ee_z", "gripper")
 BOX_GEOMETRY = ("cx", "cy", "w", "h")
@@ -33,10 +34,12 @@ def resize_image(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return np.ascontiguousarray(rgb.transpose(2, 0, 1))
 
 
-def box_feature_dim(n_classes: int, angle: bool = False) -> int:
+def box_feature_dim(n_classes: int, angle: bool = False, grasp_type: bool = False) -> int:
     """One-hot class, cx, cy, w, h and a presence flag; with `angle`, the two orientation
-    features of `box_orientation` after them."""
-    return n_classes + len(BOX_GEOMETRY) + 1 + (len(BOX_ORIENTATION) if angle else 0)
+    features of `box_orientation` after them; with `grasp_type`, a one-hot of the class's
+    grasp strategy (GRASP_STRATEGIES) last."""
+    return (n_classes + len(BOX_GEOMETRY) + 1 + (len(BOX_ORIENTATION) if angle else 0)
+            + (len(GRASP_STRATEGIES) if grasp_type else 0))
 
 
 BOX_ORIENTATION = ("elongation_cos2a", "elongation_sin2a")
@@ -60,7 +63,8 @@ def box_orientation(obbs: np.ndarray) -> np.ndarray:
 
 
 def box_features(boxes: np.ndarray, class_index: Sequence[int], n_classes: int,
-                 obbs: np.ndarray | None = None) -> np.ndarray:
+                 obbs: np.ndarray | None = None,
+                 strategies: Sequence[int] | None = None) -> np.ndarray:
     """(…, 6) grasp boxes (GRASP_BOX_FIELDS, class ids in the episode's class_names) ->
     (…, box_feature_dim) float32. `class_index[i]` is the policy vocabulary index of the
     episode's class i. A box with confidence <= 0 ("no box") becomes all zeros.
@@ -68,11 +72,18 @@ def box_features(boxes: np.ndarray, class_index: Sequence[int], n_classes: int,
     obbs: (…, 7) the oriented boxes the axis-aligned ones are drawn around (an oriented
     detector's, or the twin's), for a policy that reads the box's angle: their
     `box_orientation` is appended (0 where a step has a box but no oriented one, e.g. an
-    operator's prompt, which is drawn axis-aligned)."""
+    operator's prompt, which is drawn axis-aligned).
+
+    strategies: for a policy that reads grasp types, `strategies[v]` is the index in
+    GRASP_STRATEGIES of vocabulary class v; the box's strategy one-hot is appended."""
     boxes = np.asarray(boxes, dtype=np.float64)
     assert boxes.shape[-1] == len(GRASP_BOX_FIELDS)
     angle = obbs is not None
-    out = np.zeros((*boxes.shape[:-1], box_feature_dim(n_classes, angle)), dtype=np.float32)
+    grasp_type = strategies is not None
+    if grasp_type and len(strategies) != n_classes:
+        raise ValueError(f"{len(strategies)} grasp strategies for {n_classes} classes")
+    out = np.zeros((*boxes.shape[:-1], box_feature_dim(n_classes, angle, grasp_type)),
+                   dtype=np.float32)
     present = boxes[..., 5] > 0
     lut = np.asarray(class_index, dtype=np.int64)
     cls = np.clip(boxes[..., 0].round().astype(np.int64), 0, len(lut) - 1)
@@ -89,7 +100,11 @@ def box_features(boxes: np.ndarray, class_index: Sequence[int], n_classes: int,
             raise ValueError(f"oriented boxes {np.shape(obbs)} do not match the boxes "
                              f"{boxes.shape}")
         orient = box_orientation(obbs).reshape(-1, len(BOX_ORIENTATION))
-        flat_out[rows, n_classes + 5:] = orient[rows]
+        flat_out[rows, n_classes + 5:n_classes + 5 + len(BOX_ORIENTATION)] = orient[rows]
+    if grasp_type:
+        start = out.shape[-1] - len(GRASP_STRATEGIES)
+        strategy = np.asarray(strategies, dtype=np.int64)[vocab.reshape(-1)[rows]]
+        flat_out[rows, start + strategy] = 1.0
     return out
 
 

@@ -30,6 +30,7 @@ from robograsp.policies.config import PolicyConfig, config_from_dict
 from robograsp.policies.features import box_features, center_crop, low_dim, resize_image
 from robograsp.policies.normalizer import MinMaxNormalizer
 from robograsp.policies.registry import get_policy
+from robograsp.tasks.objects import GRASP_STRATEGIES
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,17 @@ class Policy:
             # the model is unchanged, PolicyConfig validates the range against the horizon.
             self.config = replace(self.config, n_action_steps=action_steps)
         self.class_names: list[str] = list(state["class_names"])
+        # The class -> grasp strategy map the policy trained with (box_grasp_type only).
+        strategies = state.get("class_strategies")
+        if self.config.box_grasp_type and (strategies is None
+                                           or len(strategies) != len(self.class_names)
+                                           or any(s not in GRASP_STRATEGIES
+                                                  for s in strategies)):
+            raise ConfigError(f"{where}: box_grasp_type, but the checkpoint's class "
+                              f"strategies {strategies!r} do not name one of "
+                              f"{list(GRASP_STRATEGIES)} per class {self.class_names}")
+        self._strategies = ([GRASP_STRATEGIES.index(s) for s in strategies]
+                            if self.config.box_grasp_type else None)
         self.action_layout: list[str] = list(state["action_layout"])
         self.step: int = int(state["step"])
         self.fps: float = float(state["fps"])
@@ -161,7 +173,7 @@ class Policy:
                                   f"got shape {obb.shape}")
         n = len(self.class_names)
         return {"images": images, "low_dim": low_dim(obs.ee_pose, obs.gripper),
-                "box": box_features(box, range(n), n, obb)}
+                "box": box_features(box, range(n), n, obb, self._strategies)}
 
     def observe(self, obs: PolicyObservation) -> None:
         """Push one step into the history without planning (while a chunk executes, the

@@ -184,6 +184,7 @@ def _train(data: list[Path], policy_cfg: PolicyConfig, train_cfg: TrainConfig, o
     meta = {
         "policy": policy_cfg.policy, "policy_config": config_to_dict(policy_cfg),
         "train_config": config_to_dict(train_cfg), "class_names": dataset.class_names,
+        "class_strategies": dataset.class_strategies,
         "cameras": list(policy_cfg.cameras), "action_layout": list(dataset.action_layout or ()),
         "low_dim_fields": list(LOW_DIM_FIELDS), "box_dim": dataset.box_dim,
         "action_dim": dataset.action_dim, "fps": dataset.fps, "tasks": dataset.tasks,

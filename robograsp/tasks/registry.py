@@ -19,3 +19,16 @@ def get_task(name: str) -> TaskSpec:
     if name not in TASKS:
         raise TaskError(unknown_choice("task", name, list(TASKS)))
     return TASKS[name]
+
+
+def grasp_strategy(class_name: str) -> str:
+    """How an object of grasp-box class `class_name` is grasped (objects.GRASP_STRATEGIES):
+    a property of the class, as a lab's label set would state it, so a policy can share
+    what it learnt about one handled mug with another mug it saw in few demos."""
+    for task in TASKS.values():
+        for obj in task.objects:
+            if obj.name == class_name:
+                return obj.strategy
+    known = sorted({o.name for t in TASKS.values() for o in t.objects})
+    raise TaskError(f"grasp-box class {class_name!r} has no grasp strategy: it is not an "
+                    f"object of any task ({', '.join(known)})")

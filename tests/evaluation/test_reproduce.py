@@ -130,6 +130,23 @@ def test_box_angle_reads_the_angle_on_wrist_yaw_tasks_only(tmp_path: Path) -> No
     assert not get_preset("cpu").reads_angle("pick_cup_yaw")  # off unless asked for
 
 
+def test_box_grasp_type_is_read_by_robograsp_only(tmp_path: Path) -> None:
+    """`reproduce --box-grasp-type`: RoboGrasp trains with --box-grasp-type on every task,
+    DP never; and a folder started without it is not resumed with it."""
+    from robograsp.errors import ConfigError
+
+    preset = replace(get_preset("quick"), box_grasp_type=True)
+    pipe = Pipeline(tmp_path / "r", preset, ("pick_cup", "pick_big"), log=lambda _: None)
+    for task in ("pick_cup", "pick_big"):
+        assert "--box-grasp-type" in pipe.train_args(task, "robograsp", 0)
+        assert "--box-grasp-type" not in pipe.train_args(task, "dp", 0)
+    assert "--box-grasp-type" not in Pipeline(
+        tmp_path / "plain", get_preset("quick"), ("pick_cup",),
+        log=lambda _: None).train_args("pick_cup", "robograsp", 0)
+    with pytest.raises(ConfigError, match="box_grasp_type: False -> True"):
+        Pipeline(tmp_path / "plain", preset, ("pick_cup",), log=lambda _: None)
+
+
 def test_every_task_reproduce_runs_has_a_row_label_in_the_report() -> None:
     """The report names each task's rows; a task without a label would end a whole
     reproduction in a KeyError after its last evaluation."""
