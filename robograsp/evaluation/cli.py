@@ -33,6 +33,14 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from robograsp.evaluation.compare import Report, compare, format_table
+
+    c = compare(Report.load(args.a), Report.load(args.b))
+    print(json.dumps(c.to_json()) if args.json else format_table(c))
+    return 0
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from robograsp.evaluation.reproduce import Pipeline
     from robograsp.evaluation.reproduce_plan import get_preset
@@ -85,6 +93,17 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--out", type=Path, default=None, help="also write the JSON report here")
     e.add_argument("--json", action="store_true", help="print a final JSON line")
     e.set_defaults(handler=_cmd_eval)
+
+    c = sub.add_parser("compare", help="two eval reports side by side: Wilson intervals, "
+                       "Fisher, and McNemar paired by placement",
+                       description="Compare two `robograsp eval --out` reports of one task: "
+                       "each TSR with its Wilson 95 % interval, Fisher's exact test on the "
+                       "pooled rates and, when both met the same placements, McNemar's "
+                       "exact test on the rollouts paired by placement.")
+    c.add_argument("a", type=Path, help="report A (eval --out)")
+    c.add_argument("b", type=Path, help="report B, of the same task")
+    c.add_argument("--json", action="store_true", help="one JSON object instead of a table")
+    c.set_defaults(handler=_cmd_compare)
 
     r = sub.add_parser("reproduce", help="the paper's DP vs RoboGrasp ablation, end to end",
                        description="Collect demos in the paper's proportions, train the "

@@ -56,3 +56,20 @@ def fisher_exact(a_success: int, a_n: int, b_success: int, b_n: int) -> float:
     # despite floating-point noise.
     p = sum(q for k in range(lo, hi + 1) if (q := prob(k)) <= seen * (1 + 1e-7))
     return min(1.0, p)
+
+
+def mcnemar_exact(only_a: int, only_b: int) -> float:
+    """Two-sided p-value of McNemar's exact test for paired outcomes: two models on the
+    same placements, `only_a` rollouts won by A alone and `only_b` by B alone (the pairs
+    they agree on carry no information about which is better). Under "equally good" each
+    discordant pair goes either way with probability 1/2, so this is the two-sided exact
+    binomial test of only_a in only_a + only_b at 1/2 (R's `binom.test`, `mcnemar.exact`).
+    More powerful than Fisher on pooled rates when most placements are won or lost by
+    both."""
+    if only_a < 0 or only_b < 0:
+        raise ValueError(f"need counts >= 0, got {only_a} and {only_b}")
+    n = only_a + only_b
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, k) for k in range(min(only_a, only_b) + 1))
+    return min(1.0, 2 * tail / 2 ** n)

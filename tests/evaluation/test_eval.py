@@ -15,8 +15,8 @@ import pytest
 
 from robograsp.collect import CollectConfig, collect
 from robograsp.control.ik import IKController
-from robograsp.evaluation.evaluate import (EvalConfig, EvalResult, TargetReport, evaluate,
-                                           schedule)
+from robograsp.evaluation.evaluate import (EvalConfig, EvalResult, TargetReport, dump_json,
+                                           evaluate, schedule)
 from robograsp.evaluation.rollout import run_rollout
 from robograsp.experts.scripted import ScriptedExpert
 from robograsp.policies.config import PolicyConfig, preset
@@ -162,12 +162,22 @@ def test_eval_cli_reports_tsr_gsr_per_target_and_writes_videos(
 
 
 def test_models_meet_the_same_placements_and_a_crash_does_not_end_the_run(
-        quick_runs: dict[str, Path]) -> None:
+        quick_runs: dict[str, Path], tmp_path: Path) -> None:
     cfg = EvalConfig(checkpoint=quick_runs["dp"], task="pick_goods", episodes=3,
                      max_seconds=0.5)
     dp = evaluate(cfg, progress=False)
     rg = evaluate(replace(cfg, checkpoint=quick_runs["robograsp"]), progress=False)
     assert [r["positions"] for r in dp.rollouts] == [r["positions"] for r in rg.rollouts]
+    # So `robograsp compare` pairs their reports by placement; another seed it does not.
+    from robograsp.evaluation.compare import Report, compare
+
+    paths = {}
+    for name, result in (("dp", dp), ("rg", rg), ("other", evaluate(
+            replace(cfg, seed=cfg.seed + 1, episodes=1), progress=False))):
+        dump_json(result, tmp_path / f"{name}.json")
+        paths[name] = Report.load(tmp_path / f"{name}.json")
+    assert compare(paths["dp"], paths["rg"]).paired
+    assert not compare(paths["dp"], paths["other"]).paired
 
     class Flaky(Policy):
         resets = 0
