@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from robograsp.collect import CollectConfig, collect
-from robograsp.errors import EpisodeError, TaskError
+from robograsp.errors import ConfigError, EpisodeError, TaskError
 from robograsp.policies.config import preset
 from robograsp.policies.features import box_feature_dim, box_features
 from robograsp.policies.model import DiffusionPolicyModel
@@ -124,7 +124,7 @@ def test_a_policy_trained_with_grasp_types_keeps_its_class_map(tmp_path: Path) -
     assert policy.act(obs).shape[1] == len(policy.action_layout)
 
     state["class_strategies"] = None
-    with pytest.raises(Exception, match="class strategies None"):
+    with pytest.raises(ConfigError, match="class strategies None"):
         Policy(state)
 
 
