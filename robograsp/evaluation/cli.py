@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from robograsp.errors import ConfigError
 from robograsp.evaluation.reproduce_plan import TASKS
 from robograsp.policies.config import BOX_CONDITIONING
 from robograsp.tasks.registry import TASK_NAMES
@@ -56,6 +57,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         preset = replace(preset, box_angle=True)
     if args.box_grasp_type:
         preset = replace(preset, box_grasp_type=True)
+    if args.policy_steps is not None:
+        if args.policy_steps < 1:
+            raise ConfigError(f"--policy-steps must be >= 1, got {args.policy_steps}")
+        preset = replace(preset, policy_steps=args.policy_steps)
     report = Pipeline(args.out, preset, tuple(args.tasks)).run()
     print(report)
     return 0
@@ -121,6 +126,10 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--box-angle", action="store_true",
                    help="on wrist-yaw tasks (pick_cup_yaw) RoboGrasp also reads the box's "
                    "angle (train --box-angle), from an oriented detector (export --obb)")
+    r.add_argument("--policy-steps", type=int, default=None,
+                   help="training steps of every DP and RoboGrasp run (default: the "
+                   "preset's; cpu: 1000). Recorded with the preset, so a folder is resumed "
+                   "only with the same value")
     r.add_argument("--box-grasp-type", action="store_true",
                    help="RoboGrasp also reads the grasp strategy of the box's class "
                    "(train --box-grasp-type)")

@@ -147,6 +147,26 @@ def test_box_grasp_type_is_read_by_robograsp_only(tmp_path: Path) -> None:
         Pipeline(tmp_path / "plain", preset, ("pick_cup",), log=lambda _: None)
 
 
+def test_policy_steps_reach_every_training_and_guard_the_folder(tmp_path: Path) -> None:
+    """`reproduce --policy-steps 3000`: both models train that long, and a folder started
+    at the preset's 1000 is not resumed at 3000 (its finished runs would be reused)."""
+    from robograsp.errors import ConfigError
+
+    longer = replace(get_preset("cpu"), policy_steps=3000)
+    pipe = Pipeline(tmp_path / "long", longer, ("pick_goods_shuffled",), log=lambda _: None)
+    for model in ("dp", "robograsp"):
+        args = pipe.train_args("pick_goods_shuffled", model, 0)
+        assert args[args.index("--steps") + 1] == "3000"
+    Pipeline(tmp_path / "plain", get_preset("cpu"), ("pick_goods_shuffled",),
+             log=lambda _: None)
+    with pytest.raises(ConfigError, match="policy_steps: 1000 -> 3000"):
+        Pipeline(tmp_path / "plain", longer, ("pick_goods_shuffled",), log=lambda _: None)
+    bad = subprocess.run([sys.executable, "-m", "robograsp.cli", "reproduce", "--out",
+                          str(tmp_path / "x"), "--policy-steps", "0"], capture_output=True,
+                         text=True, timeout=60, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert bad.returncode == 2 and "--policy-steps must be >= 1, got 0" in bad.stderr
+
+
 def test_every_task_reproduce_runs_has_a_row_label_in_the_report() -> None:
     """The report names each task's rows; a task without a label would end a whole
     reproduction in a KeyError after its last evaluation."""
