@@ -82,7 +82,7 @@ class Policy:
         self.class_names: list[str] = list(state["class_names"])
         # The class -> grasp strategy map the policy trained with (box_grasp_type only).
         strategies = state.get("class_strategies")
-        if self.config.box_grasp_type and (strategies is None
+        if self.config.box_grasp_type and (not isinstance(strategies, (list, tuple))
                                            or len(strategies) != len(self.class_names)
                                            or any(s not in GRASP_STRATEGIES
                                                   for s in strategies)):

@@ -4,6 +4,7 @@ grasped the same way, the few-shot cups of PickCup among them."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -123,9 +124,10 @@ def test_a_policy_trained_with_grasp_types_keeps_its_class_map(tmp_path: Path) -
     assert feats[-3:].tolist() == [0, 1, 0]  # the green mug's handle
     assert policy.act(obs).shape[1] == len(policy.action_layout)
 
-    state["class_strategies"] = None
-    with pytest.raises(ConfigError, match="class strategies None"):
-        Policy(state)
+    for lost in (None, 5, ["handle"], ["teapot"] * len(names)):
+        state["class_strategies"] = lost
+        with pytest.raises(ConfigError, match=re.escape(f"class strategies {lost!r}")):
+            Policy(state)
 
 
 def test_a_class_without_a_strategy_is_refused_naming_an_episode(tmp_path: Path) -> None:
