@@ -88,8 +88,11 @@ class Comparison:
     a: Report
     b: Report
     rows: list[Row] = field(default_factory=list)
-    paired: bool = False
-    unpaired_why: str = ""
+    unpaired_why: str = ""  # empty: the reports met the same placements
+
+    @property
+    def paired(self) -> bool:
+        return not self.unpaired_why
 
     def to_json(self) -> dict[str, Any]:
         return {"a": str(self.a.path), "b": str(self.b.path), "task": self.a.task,
@@ -116,7 +119,6 @@ def compare(a: Report, b: Report) -> Comparison:
         if differ is not None:
             out.unpaired_why = (f"rollout {differ} met another placement (placements "
                                 f"{a.placements}/{b.placements}, seeds {a.seed}/{b.seed})")
-    out.paired = not out.unpaired_why
     rows: dict[str, Row] = {}
     targets = list(dict.fromkeys(r["target"] for r in (*a.rollouts, *b.rollouts)))
     for name in (*targets, ALL):
