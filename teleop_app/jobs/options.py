@@ -47,6 +47,7 @@ NUMBERS: dict[str, tuple[float, float | str]] = {
     "parallel": (1, CORES),  # reproduce: train / eval subprocesses at once
     "threads": (1, CORES),  # train: torch CPU threads
     "steps": (1, 10_000_000),
+    "policy_steps": (1, 10_000_000),  # reproduce: training steps of each policy
     "checkpoint_every": (1, 10_000_000),
     "batch_size": (1, 4096),
     "batch": (1, 1024),  # detector train / label

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from teleop_app.teleop.clutch import XR_TO_BASE
+from teleop_app.teleop.safety import SafetyConfig
 
 pytestmark = pytest.mark.slow
 
@@ -44,6 +45,11 @@ INSTALL_IWER = """
 """
 
 EE_TOL = 0.01       # [m] tracking tolerance while engaged
+# The pose stream's floor beside the camera panels: twice the rate under which the safety
+# watchdog (SafetyConfig.stale_after) would hold the arm. The XR frame loop carries the
+# poses, and in headless Chromium the panels are drawn in software (SwiftShader) by the
+# same CPU: 15-17 Hz beside a loaded CI run, where a headset's GPU keeps its 72 Hz.
+VIDEO_POSE_HZ = 2.0 / SafetyConfig().stale_after
 HOLD_TOL = 0.002    # [m] the arm must not drift while the clutch is released
 
 
@@ -72,8 +78,9 @@ def _open_headset(teleop_app: Any, browser: Any, iwer_js: str, video: bool) -> A
     enter.click()
     page.wait_for_function("document.getElementById('enter-vr').textContent === 'In VR'",
                            timeout=10_000)
-    teleop_app.wait_for(lambda s: s["xr_clients"] >= 1 and s["pose_hz"] > 20, timeout=15.0,
-                        what="the headset to connect and stream at > 20 Hz")
+    floor = 20.0 if not video else VIDEO_POSE_HZ
+    teleop_app.wait_for(lambda s: s["xr_clients"] >= 1 and s["pose_hz"] > floor,
+                        timeout=15.0, what=f"the headset to connect and stream at > {floor} Hz")
     return page, context, errors
 
 
@@ -242,8 +249,8 @@ def _left(page: Any, name: str, value: float) -> None:
 @pytest.mark.parametrize("teleop_app", ["fps30"], indirect=True)
 def test_the_cameras_reach_the_headset_panels(teleop_app: Any, headset_video: Any) -> None:
     """In VR the page receives both cameras on /video and draws them; /api/status reports
-    the rate and age the headset answered; the pose stream keeps its rate beside the video;
-    left X hides the panels (frames are still taken, none drawn) and shows them again."""
+    the rate and age the headset answered; beside the video the pose stream stays well above
+    the rate at which the watchdog would hold the arm; left X hides the panels (frames are still taken, none drawn) and shows them again."""
     page, app = headset_video, teleop_app
     deadline = time.monotonic() + 20.0
     while _video(page)["drawn"] < 40:
@@ -262,7 +269,7 @@ def test_the_cameras_reach_the_headset_panels(teleop_app: Any, headset_video: An
     # floor is low because headless Chromium draws in software (SwiftShader): 6.5 fps on a
     # quiet 2-core machine, 3.5 fps beside a full test run and a detector training.
     assert s["xr_video_fps"] >= 1.0 and s["xr_video_age_ms_p50"] < 1000.0, s
-    assert s["pose_hz"] > 20, f"the pose stream slowed beside the video: {s}"
+    assert s["pose_hz"] > VIDEO_POSE_HZ, f"the pose stream slowed beside the video: {s}"
 
     _left(page, "x-button", 1.0)
     page.wait_for_function("!window.__xrVideo.visible", timeout=5_000)
