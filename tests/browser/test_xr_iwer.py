@@ -250,7 +250,8 @@ def _left(page: Any, name: str, value: float) -> None:
 def test_the_cameras_reach_the_headset_panels(teleop_app: Any, headset_video: Any) -> None:
     """In VR the page receives both cameras on /video and draws them; /api/status reports
     the rate and age the headset answered; beside the video the pose stream stays well above
-    the rate at which the watchdog would hold the arm; left X hides the panels (frames are still taken, none drawn) and shows them again."""
+    the rate at which the watchdog would hold the arm; left X hides the panels (frames are
+    still taken, none drawn) and shows them again."""
     page, app = headset_video, teleop_app
     deadline = time.monotonic() + 20.0
     while _video(page)["drawn"] < 40:
