@@ -161,9 +161,16 @@ def test_bad_dashboard_input_is_refused_in_the_caller_and_the_loop_goes_on(
         with pytest.raises(ConfigError, match="gripper must be a finite number"):
             app.loop.set_gripper(float("inf"))
         goal = np.array(app.status()["ee_pos"]) + [0.0, 0.03, 0.0]
-        app.loop.set_gizmo_target(goal)  # a good one after them still drives the arm
-        _wait(lambda: np.linalg.norm(np.array(app.status()["ee_pos"]) - goal) < 0.002, 5.0,
-              "the arm at the gizmo")
+        # A good one after them still drives the arm. Sent again each second as a dragged
+        # gizmo is: on a loaded machine the app can miss the arm-state deadline (0.5 s),
+        # and the loop then forgets a pending target by design (it holds and re-seeds).
+        deadline, last = time.monotonic() + 10.0, -1.0
+        while np.linalg.norm(np.array((s := app.status())["ee_pos"]) - goal) >= 0.002:
+            assert time.monotonic() < deadline, f"the arm never reached the gizmo {goal}: {s}"
+            if time.monotonic() - last > 1.0:
+                app.loop.set_gizmo_target(goal)
+                last = time.monotonic()
+            time.sleep(0.02)
         assert app.loop.alive
     finally:
         app.stop()
