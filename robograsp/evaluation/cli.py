@@ -37,7 +37,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 def _cmd_compare(args: argparse.Namespace) -> int:
     from robograsp.evaluation.compare import Report, compare, format_table
 
-    c = compare(Report.load(args.a), Report.load(args.b))
+    more = [(Report.load(x), Report.load(y)) for x, y in args.more or ()]
+    c = compare(Report.load(args.a), Report.load(args.b), more)
     print(json.dumps(c.to_json()) if args.json else format_table(c))
     return 0
 
@@ -107,6 +108,9 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
                        "exact test on the rollouts paired by placement.")
     c.add_argument("a", type=Path, help="report A (eval --out)")
     c.add_argument("b", type=Path, help="report B, of the same task")
+    c.add_argument("--and", dest="more", nargs=2, type=Path, action="append",
+                   metavar=("A2", "B2"), help="another pair to pool with A and B (the "
+                   "next training seed's reports, on its own placements); repeatable")
     c.add_argument("--json", action="store_true", help="one JSON object instead of a table")
     c.set_defaults(handler=_cmd_compare)
 

@@ -1,10 +1,14 @@
-"""`robograsp compare A.json B.json`: two evaluation reports of one task, side by side.
+"""`robograsp compare A.json B.json [--and A2.json B2.json ...]`: evaluation reports of
+one task, side by side.
 
 Each rate with its Wilson 95 % interval; Fisher's exact test on the pooled rates; and, when
 both reports met the same placements (the same `--task`, `--placements`, `--seed` and
 rollout count: what `robograsp reproduce` gives DP and RoboGrasp of one training seed),
 McNemar's exact test on the rollouts paired by placement, which sees what the pooled rates
-hide: a model that wins where the other loses. No torch here: it reads JSON only.
+hide: a model that wins where the other loses. More pairs (`--and`: the next training
+seed's two reports, each pair on its own placements) pool into the same rows; the pairs
+stay paired within themselves, so McNemar counts every pair's discordant rollouts. No
+torch here: it reads JSON only.
 """
 
 from __future__ import annotations
@@ -85,18 +89,28 @@ class Row:
 
 @dataclass
 class Comparison:
-    a: Report
-    b: Report
+    """pairs: (A, B) reports, one pair per training seed; rows pool all of them."""
+
+    pairs: list[tuple[Report, Report]]
     rows: list[Row] = field(default_factory=list)
-    unpaired_why: str = ""  # empty: the reports met the same placements
+    unpaired_why: str = ""  # empty: each pair's two reports met the same placements
+
+    @property
+    def a(self) -> Report:
+        return self.pairs[0][0]
+
+    @property
+    def b(self) -> Report:
+        return self.pairs[0][1]
 
     @property
     def paired(self) -> bool:
         return not self.unpaired_why
 
     def to_json(self) -> dict[str, Any]:
-        return {"a": str(self.a.path), "b": str(self.b.path), "task": self.a.task,
-                "placements": self.a.placements, "paired": self.paired,
+        return {"a": [str(a.path) for a, _ in self.pairs],
+                "b": [str(b.path) for _, b in self.pairs], "task": self.a.task,
+                "placements": _placements(self.pairs), "paired": self.paired,
                 "unpaired_why": self.unpaired_why or None,
                 "rows": [r.to_json(self.paired) for r in self.rows]}
 
@@ -106,34 +120,54 @@ def _placement(r: dict[str, Any]) -> tuple[Any, ...]:
             json.dumps(r.get("yaws"), sort_keys=True))
 
 
-def compare(a: Report, b: Report) -> Comparison:
-    if a.task != b.task:
-        raise ConfigError(f"{a.path} is task {a.task!r} and {b.path} is {b.task!r}: "
-                          "compare reports of one task")
-    out = Comparison(a, b)
+def _placements(pairs: list[tuple[Report, Report]]) -> str:
+    return "/".join(dict.fromkeys(r.placements for pair in pairs for r in pair))
+
+
+def _unpaired_why(a: Report, b: Report) -> str:
     if len(a.rollouts) != len(b.rollouts):
-        out.unpaired_why = f"{len(a.rollouts)} rollouts against {len(b.rollouts)}"
-    else:
-        differ = next((i for i, (x, y) in enumerate(zip(a.rollouts, b.rollouts))
-                       if _placement(x) != _placement(y)), None)
-        if differ is not None:
-            out.unpaired_why = (f"rollout {differ} met another placement (placements "
-                                f"{a.placements}/{b.placements}, seeds {a.seed}/{b.seed})")
+        return f"{len(a.rollouts)} rollouts against {len(b.rollouts)}"
+    differ = next((i for i, (x, y) in enumerate(zip(a.rollouts, b.rollouts))
+                   if _placement(x) != _placement(y)), None)
+    if differ is not None:
+        return (f"rollout {differ} met another placement (placements "
+                f"{a.placements}/{b.placements}, seeds {a.seed}/{b.seed})")
+    return ""
+
+
+def compare(a: Report, b: Report,
+            more: tuple[tuple[Report, Report], ...] | list[tuple[Report, Report]] = ()
+            ) -> Comparison:
+    """A against B, pooled with the `more` pairs (A2, B2), ... when given."""
+    pairs = [(a, b), *more]
+    for x, y in pairs:
+        for r in (x, y):
+            if r.task != a.task:
+                raise ConfigError(f"{a.path} is task {a.task!r} and {r.path} is "
+                                  f"{r.task!r}: compare reports of one task")
+    out = Comparison(pairs)
+    whys = [(k, why) for k, (x, y) in enumerate(pairs) if (why := _unpaired_why(x, y))]
+    if whys:
+        out.unpaired_why = "; ".join(why if len(pairs) == 1 else f"pair {k + 1}: {why}"
+                                     for k, why in whys)
     rows: dict[str, Row] = {}
-    targets = list(dict.fromkeys(r["target"] for r in (*a.rollouts, *b.rollouts)))
-    for name in (*targets, ALL):
+    every = [r for x, y in pairs for r in (*x.rollouts, *y.rollouts)]
+    for name in (*dict.fromkeys(r["target"] for r in every), ALL):
         rows[name] = Row(name)
-    for side, report in (("a", a), ("b", b)):
-        for r in report.rollouts:
-            for row in (rows[r["target"]], rows[ALL]):
-                setattr(row, f"{side}_n", getattr(row, f"{side}_n") + 1)
-                setattr(row, side, getattr(row, side) + int(r["success"]))
+    for x, y in pairs:
+        for side, report in (("a", x), ("b", y)):
+            for r in report.rollouts:
+                for row in (rows[r["target"]], rows[ALL]):
+                    setattr(row, f"{side}_n", getattr(row, f"{side}_n") + 1)
+                    setattr(row, side, getattr(row, side) + int(r["success"]))
     if out.paired:
-        for x, y in zip(a.rollouts, b.rollouts):
-            key = {(True, True): "both", (True, False): "only_a", (False, True): "only_b",
-                   (False, False): "neither"}[(x["success"], y["success"])]
-            for row in (rows[x["target"]], rows[ALL]):
-                setattr(row, key, getattr(row, key) + 1)
+        for x, y in pairs:
+            for rx, ry in zip(x.rollouts, y.rollouts):
+                key = {(True, True): "both", (True, False): "only_a",
+                       (False, True): "only_b",
+                       (False, False): "neither"}[(rx["success"], ry["success"])]
+                for row in (rows[rx["target"]], rows[ALL]):
+                    setattr(row, key, getattr(row, key) + 1)
     out.rows = list(rows.values())
     return out
 
@@ -145,7 +179,11 @@ def _rate(k: int, n: int) -> str:
 
 def format_table(c: Comparison) -> str:
     """Markdown: a row per target and one pooled, each rate with its Wilson interval."""
-    head = f"A: {c.a.path}\nB: {c.b.path}\ntask {c.a.task}, placements {c.a.placements}"
+    a = ", ".join(str(x.path) for x, _ in c.pairs)
+    b = ", ".join(str(y.path) for _, y in c.pairs)
+    head = f"A: {a}\nB: {b}\ntask {c.a.task}, placements {_placements(c.pairs)}"
+    if len(c.pairs) > 1:
+        head += f"; {len(c.pairs)} pairs pooled"
     if c.paired:
         head += "; the same placements, paired by rollout"
         cols = "| target | A TSR | B TSR | Fisher p | both | A only | B only | neither | McNemar p |"

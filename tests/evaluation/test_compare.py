@@ -77,6 +77,33 @@ def test_other_placements_are_compared_on_pooled_rates_only(tmp_path: Path) -> N
                                     targets=("big_block",))))
 
 
+def test_pairs_of_several_training_seeds_pool_and_stay_paired_within_themselves(
+        tmp_path: Path) -> None:
+    """`--and A2 B2`: seed 1's reports (their own placements) pool with seed 0's into the
+    same rows, and McNemar counts the discordant rollouts of both pairs."""
+    a0 = _report(tmp_path / "a0.json", [True, True, False, False], seed=1000)
+    b0 = _report(tmp_path / "b0.json", [False, True, False, True], seed=1000)
+    a1 = _report(tmp_path / "a1.json", [True, True, True, False], seed=1001)
+    b1 = _report(tmp_path / "b1.json", [False, False, True, False], seed=1001)
+    c = compare(Report.load(a0), Report.load(b0), [(Report.load(a1), Report.load(b1))])
+    assert c.paired  # each pair met its own placements; seed 0 and seed 1 differ
+    pooled = next(r for r in c.rows if r.target == ALL)
+    assert (pooled.a, pooled.a_n, pooled.b, pooled.b_n) == (5, 8, 3, 8)
+    assert (pooled.both, pooled.only_a, pooled.only_b, pooled.neither) == (2, 3, 1, 2)
+    assert c.to_json()["rows"][-1]["paired"]["mcnemar_p"] == pytest.approx(
+        mcnemar_exact(3, 1))
+    assert c.to_json()["a"] == [str(a0), str(a1)]
+    assert "2 pairs pooled" in format_table(c) and "5/8, 62.5 %" in format_table(c)
+    # One pair of other placements makes the pooled comparison unpaired, and says which.
+    other = _report(tmp_path / "b2.json", [True, True, True, True], seed=1002)
+    mixed = compare(Report.load(a0), Report.load(b0), [(Report.load(a1), Report.load(other))])
+    assert not mixed.paired and mixed.unpaired_why.startswith("pair 2: rollout 0")
+    # Two seeds of one model against themselves would be paired with the wrong placements:
+    # comparing across seeds is unpaired (Fisher only), whatever the pairing.
+    crossed = compare(Report.load(a0), Report.load(b1), [(Report.load(a1), Report.load(b0))])
+    assert not crossed.paired
+
+
 @pytest.mark.parametrize("content, message", [
     ("{not json", "not an eval report"),
     ("[1, 2]", "not an eval report"),
@@ -110,5 +137,10 @@ def test_the_command_prints_the_table_or_json_and_exits_2_on_a_bad_file(
     assert "| **all** | 3/4, 75.0 %" in table.stdout and "McNemar p" in table.stdout
     data = json.loads(run(str(a), str(b), "--json").stdout)
     assert data["paired"] and data["rows"][-1]["paired"]["only_a"] == 2
+    a2 = _report(tmp_path / "a2.json", [True, True], seed=1001)
+    b2 = _report(tmp_path / "b2.json", [True, False], seed=1001)
+    pooled = json.loads(run(str(a), str(b), "--and", str(a2), str(b2), "--json").stdout)
+    assert pooled["paired"] and pooled["rows"][-1]["a"]["successes"] == 5, pooled
+    assert pooled["b"] == [str(b), str(b2)]
     missing = run(str(a), str(tmp_path / "nope.json"))
     assert missing.returncode == 2 and "nope.json: no such eval report" in missing.stderr
