@@ -14,6 +14,7 @@ torch here: it reads JSON only.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -135,9 +136,7 @@ def _unpaired_why(a: Report, b: Report) -> str:
     return ""
 
 
-def compare(a: Report, b: Report,
-            more: tuple[tuple[Report, Report], ...] | list[tuple[Report, Report]] = ()
-            ) -> Comparison:
+def compare(a: Report, b: Report, more: Sequence[tuple[Report, Report]] = ()) -> Comparison:
     """A against B, pooled with the `more` pairs (A2, B2), ... when given."""
     pairs = [(a, b), *more]
     for x, y in pairs:

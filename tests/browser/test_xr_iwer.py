@@ -45,8 +45,9 @@ INSTALL_IWER = """
 """
 
 EE_TOL = 0.01       # [m] tracking tolerance while engaged
-# The pose stream's floor beside the camera panels: twice the rate under which the safety
-# watchdog (SafetyConfig.stale_after) would hold the arm. The XR frame loop carries the
+# The pose stream's floor beside the camera panels: twice the rate under which the default
+# safety watchdog (SafetyConfig.stale_after, as a lab runs it; these tests' app waits 1 s)
+# would hold the arm. The XR frame loop carries the
 # poses, and in headless Chromium the panels are drawn in software (SwiftShader) by the
 # same CPU: 15-17 Hz beside a loaded CI run, where a headset's GPU keeps its 72 Hz.
 VIDEO_POSE_HZ = 2.0 / SafetyConfig().stale_after
