@@ -96,10 +96,12 @@ def test_the_wrist_slider_turns_the_wrist_in_a_wrist_yaw_task_only(tmp_path: Pat
         # A command the loop computed before the reset can still land after it and turn the
         # wrist back a little (seen: 0.84 deg on a loaded machine) until the next ticks take
         # it home: wait for the arm, bounded, rather than reading it once.
+        # The slider follows the arm at the dashboard's next status update, not at once.
         deadline = time.monotonic() + 10.0
-        while not (dash.wrist.disabled and abs(arm_deg()) < 0.5) and time.monotonic() < deadline:
+        while not (dash.wrist.disabled and abs(arm_deg()) < 0.5 and abs(dash.wrist.value) <= 1.0
+                   ) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert dash.wrist.disabled and abs(arm_deg()) < 0.5, arm_deg()
-        assert dash.wrist.value == 0.0  # follows the arm back to top-down
+        assert abs(dash.wrist.value) <= 1.0, dash.wrist.value  # followed the arm back (1 deg steps)
     finally:
         app.stop()
