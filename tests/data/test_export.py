@@ -176,6 +176,20 @@ def test_lerobot_fps_subsample_and_av1(episodes: Path, tmp_path: Path) -> None:
         export_lerobot(LeRobotExportConfig(root=episodes, out=tmp_path / "x", fps=3))
 
 
+def test_lerobot_av1_episodes_shorter_than_the_encoder_lookahead(
+        episodes: Path, tmp_path: Path) -> None:
+    """At 1 fps an episode is a handful of frames, fewer than SVT-AV1 holds back before its
+    first packet, so no video file exists yet when the next episode is added (CI once failed
+    on this at 5 fps, depending on the encoder's threads)."""
+    out = tmp_path / "av1_1fps"
+    result = export_lerobot(LeRobotExportConfig(root=episodes, out=out, codec="av1", fps=1))
+    lengths = [(n + 9) // 10 for n in _lengths(episodes)]
+    assert result.frames == sum(lengths) and max(lengths) < 16
+    for camera in ("front", "wrist"):
+        frames, _, _ = _decode(out / f"videos/observation.images.{camera}/chunk-000/file-000.mp4")
+        assert len(frames) == sum(lengths)
+
+
 def test_mixed_fps_refused_naming_the_file(episodes: Path, tmp_path: Path) -> None:
     mixed = tmp_path / "mixed"
     shutil.copytree(episodes, mixed)

@@ -188,7 +188,7 @@ class _Writer:
 
     def _video(self, name: str, width: int, height: int) -> VideoWriter:
         writer = self.videos.get(name)
-        if writer is not None and writer.path.stat().st_size >= VIDEO_FILES_SIZE_IN_MB * 2**20:
+        if writer is not None and writer.size >= VIDEO_FILES_SIZE_IN_MB * 2**20:
             writer.close()
             writer = None
             self.video_at[name] = _next(*self.video_at[name])

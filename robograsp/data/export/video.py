@@ -133,6 +133,16 @@ class VideoWriter:
         self._container.mux(packets)
         self.frames += 1
 
+    @property
+    def size(self) -> int:
+        """Bytes on disk so far. The muxer creates the file at the encoder's first packet, and
+        an encoder with look-ahead (SVT-AV1) may hold a short episode's frames back: until
+        then nothing is on disk and the size is 0."""
+        try:
+            return self.path.stat().st_size
+        except FileNotFoundError:
+            return 0
+
     def close(self) -> None:
         if self._container is None:
             return
