@@ -6,7 +6,8 @@ pick_big episodes; samples/s comes from the metrics file with the first logging 
 (allocator and thread-pool warm-up) left out. act() is timed on a real front + wrist
 observation after a few warm-up calls; it includes the DDIM loop (the preset's inference
 steps) and un-normalisation. The numbers are for this machine's CPU only; when a GPU is lent
-(the device tool), the same module runs with --device cuda.
+(the device tool), the same module runs with --device cuda. RoboGrasp's act() is timed
+again with classifier-free guidance on the box (w = 2), which doubles the noise net's batch.
 
 On a shared machine wall times stretch with the load; with one torch thread the CPU time of
 the process does not, so the table also gives samples per CPU-second and act()'s CPU time.
@@ -36,6 +37,7 @@ from robograsp.policies.train import read_metrics, train_policy
 from robograsp.sim.robot_spec import RobotSpec
 
 WARMUP_ACTS = 3
+GUIDANCE = 2.0  # the box guidance weight the committed variant results use
 
 
 def _observation(episodes: Path) -> PolicyObservation:
@@ -45,6 +47,25 @@ def _observation(episodes: Path) -> PolicyObservation:
                                  ep.array(schema.EE_POSE)[t],
                                  float(ep.array(schema.GRIPPER)[t, 0]),
                                  ep.array(schema.GRASP_BOX)[t])
+
+
+def _time_acts(policy: Policy, obs: PolicyObservation, acts: int,
+               device: str) -> tuple[list[float], list[float]]:
+    """Wall and process-CPU seconds of `acts` act() calls from a reset policy (a full plan
+    each), after a few warm-up calls."""
+    for _ in range(WARMUP_ACTS):
+        policy.reset()
+        policy.act(obs)
+    times, cpu_times = [], []
+    for _ in range(acts):
+        policy.reset()
+        t0, c0 = time.perf_counter(), time.process_time()
+        policy.act(obs)
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - t0)
+        cpu_times.append(time.process_time() - c0)
+    return times, cpu_times
 
 
 def _case(episodes: Path, scratch: Path, preset_name: str, policy: str, threads: int,
@@ -63,19 +84,16 @@ def _case(episodes: Path, scratch: Path, preset_name: str, policy: str, threads:
     policy_obj = Policy.load(result.checkpoint, device=device)
     torch.set_num_threads(threads)
     obs = _observation(episodes)
-    for _ in range(WARMUP_ACTS):
-        policy_obj.reset()
-        policy_obj.act(obs)
-    times, cpu_times = [], []
-    for _ in range(acts):
-        policy_obj.reset()
-        t0, c0 = time.perf_counter(), time.process_time()
-        policy_obj.act(obs)
-        if device.startswith("cuda"):
-            torch.cuda.synchronize()
-        times.append(time.perf_counter() - t0)
-        cpu_times.append(time.process_time() - c0)
-    return {"preset": preset_name, "policy": policy, "threads": threads, "device": device,
+    times, cpu_times = _time_acts(policy_obj, obs, acts, device)
+    guided: dict[str, object] = {}
+    if policy == "robograsp":
+        # Classifier-free guidance on the box (docs/policies.md): each plan runs the noise
+        # net on twice the batch; timed on the same checkpoint and observation.
+        g_times, g_cpu = _time_acts(Policy.load(result.checkpoint, device=device,
+                                                box_guidance=GUIDANCE), obs, acts, device)
+        guided = {"act_guided_ms": stats_ms(g_times), "act_guided_cpu_ms": stats_ms(g_cpu),
+                  "box_guidance": GUIDANCE}
+    return guided | {"preset": preset_name, "policy": policy, "threads": threads, "device": device,
             "batch_size": tcfg.batch_size, "steps": steps, "train_wall_s": wall,
             "samples_per_s": sps, "parameters": count_parameters(policy_obj.model),
             # Samples per CPU-second of the whole call (loading the episodes included): with
@@ -116,9 +134,10 @@ def bench_policy(robot: RobotSpec, sizes: Sizes, tmp_root: Path | None,
     rows = [(c["preset"], c["policy"], c["threads"], c["backbone"],
              "x".join(map(str, c["image_size"])), f"{c['parameters'] / 1e6:.2f} M",
              c["batch_size"], c["samples_per_s"], c["samples_per_cpu_s"], c["act_ms"]["p50"],
-             c["act_ms"]["p99"], c["act_cpu_ms"]["p50"]) for c in cases]
+             c["act_ms"]["p99"], c["act_cpu_ms"]["p50"],
+             c["act_guided_cpu_ms"]["p50"] if "act_guided_cpu_ms" in c else "") for c in cases]
     md = ("### Policies (training samples/s, act() latency; " + device + ")\n\n"
           + table(["preset", "policy", "threads", "backbone", "crop", "params", "batch",
                    "train samples/s", "per CPU-s", "act p50 ms", "act p99 ms",
-                   "act CPU p50 ms"], rows))
+                   "act CPU p50 ms", f"act CPU p50 ms, box guidance {GUIDANCE:g}"], rows))
     return {"cases": cases, "device": device}, md
