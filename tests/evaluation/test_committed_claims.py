@@ -49,10 +49,57 @@ def test_3000_steps_beat_1000_on_pick_goods_shuffled_for_each_seed_and_pooled() 
     assert row.to_json(True)["paired"]["mcnemar_p"] < 1e-10
 
 
-def test_robograsp_beats_dp_on_pick_big_confusers_at_3000_steps() -> None:
-    c, row = _pooled("pick_big_confusers_dp_3000steps_seed0_held-out.json",
-                     "pick_big_confusers_robograsp_3000steps_seed0_held-out.json")
-    assert c.paired and c.a.task == "pick_big_confusers"  # the same 80 placements
-    assert (row.a, row.b, row.a_n) == (22, 40, 80)
-    assert (row.only_a, row.only_b) == (6, 24)
+PBC = "pick_big_confusers_{}_3000steps_seed{}_held-out{}.json"
+
+
+def _pbc(a: str, b: str, seeds: tuple[int, ...] = (0, 1)):  # type: ignore[no-untyped-def]
+    """a, b: "dp", "robograsp" or "robograsp_w2" (box guidance 2), paired seed by seed."""
+    def name(model: str, seed: int) -> str:
+        policy, _, w = model.partition("_")
+        return PBC.format(policy, seed, f"_{w}" if w else "")
+    pairs = [(name(a, s), name(b, s)) for s in seeds]
+    return _pooled(*pairs[0], *pairs[1:])
+
+
+def test_pick_big_confusers_reports_say_how_they_sampled() -> None:
+    """All six on evaluation seed 1000's 80 placements; only the w2 ones with guidance."""
+    for seed in (0, 1):
+        for policy, suffix, guidance in (("dp", "", 1.0), ("robograsp", "", 1.0),
+                                         ("robograsp", "_w2", 2.0)):
+            data = json.loads((RESULTS / PBC.format(policy, seed, suffix)).read_text())
+            assert (data["task"], data["seed"], data["episodes"]) == (
+                "pick_big_confusers", 1000, 80)
+            assert data["box_guidance"] == guidance
+            assert data["checkpoint"].endswith(f"/{policy}/seed{seed}")
+
+
+def test_pick_big_confusers_as_trained_robograsp_and_dp_are_level_over_two_seeds() -> None:
+    """Seed 0 alone had RoboGrasp well ahead; seed 1 has DP ahead, and pooled it is no win."""
+    for seed, (dp, rg) in ((0, (22, 40)), (1, (54, 48))):
+        c, row = _pbc("dp", "robograsp", (seed,))
+        assert c.paired and (row.a, row.b, row.a_n) == (dp, rg, 80)
+    _, row = _pbc("dp", "robograsp", (0,))
     assert row.to_json(True)["paired"]["mcnemar_p"] < 0.05
+    c, row = _pbc("dp", "robograsp")
+    assert c.paired and (row.a, row.b, row.a_n, row.only_a, row.only_b) == (76, 88, 160, 15, 27)
+    assert row.to_json(True)["paired"]["mcnemar_p"] > 0.05
+
+
+def test_pick_big_confusers_the_training_seed_alone_moves_dp() -> None:
+    c, row = _pooled(PBC.format("dp", 0, ""), PBC.format("dp", 1, ""))
+    assert c.paired and (row.a, row.b, row.only_a, row.only_b) == (22, 54, 2, 34)
+    assert row.to_json(True)["paired"]["mcnemar_p"] < 1e-6
+
+
+def test_pick_big_confusers_box_guidance_lifts_robograsp_past_dp() -> None:
+    for seed in (0, 1):
+        _, row = _pbc("robograsp", "robograsp_w2", (seed,))
+        assert row.only_a == 0 and row.to_json(True)["paired"]["mcnemar_p"] < 0.01
+    c, row = _pbc("robograsp", "robograsp_w2")
+    assert c.paired and (row.a, row.b, row.only_a, row.only_b) == (88, 112, 0, 24)
+    assert row.to_json(True)["paired"]["mcnemar_p"] < 1e-6
+    c, row = _pbc("dp", "robograsp_w2")
+    assert c.paired and (row.a, row.b, row.a_n, row.only_a, row.only_b) == (76, 112, 160, 8, 44)
+    assert row.to_json(True)["paired"]["mcnemar_p"] < 1e-6
+    _, row = _pbc("dp", "robograsp_w2", (1,))  # seed 1 alone: level
+    assert (row.a, row.b) == (54, 58) and row.to_json(True)["paired"]["mcnemar_p"] > 0.05
