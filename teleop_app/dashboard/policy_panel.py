@@ -21,7 +21,7 @@ import viser
 from robograsp.errors import RoboGraspError
 from robograsp.tasks.grasp_box import obb_corners
 from teleop_app.policy_run.checkpoints import finished_runs
-from teleop_app.policy_run.runner import BOX_SOURCES, PolicyRunner, RunConfig
+from teleop_app.policy_run.runner import BOX_SOURCES, MAX_BOX_GUIDANCE, PolicyRunner, RunConfig
 from teleop_app.timing import FixedRate
 
 if TYPE_CHECKING:
@@ -90,6 +90,10 @@ class PolicyPanel:
                                         hint="auto: prompt box, else detector, else twin")
             self.detector = gui.add_text("Detector", initial_value="",
                                          hint="optional weights .pt for this run")
+            self.guidance = gui.add_number(
+                "Box guidance", initial_value=1.0, min=0.0, max=MAX_BOX_GUIDANCE, step=0.5,
+                hint="RoboGrasp: 1 samples as trained; 2 leans harder on the box "
+                     "(twice the sampling work; docs/policies.md)")
             self.record = gui.add_checkbox("Record episode", initial_value=True)
             self.run_btn = gui.add_button("Run policy", icon="player-play", color="green")
             self.stop_btn = gui.add_button("Stop policy", icon="player-stop", color="red",
@@ -128,7 +132,8 @@ class PolicyPanel:
         weights = self.detector.value.strip()
         return RunConfig(Path(chosen), box=self.box.value,
                          detector=Path(weights) if weights else None,
-                         record=bool(self.record.value))
+                         record=bool(self.record.value),
+                         box_guidance=float(self.guidance.value))
 
     def run(self) -> None:
         self._guard(lambda: self.runner.start(self.config()))
@@ -183,7 +188,9 @@ class PolicyPanel:
                  + (" · operator in control: release, then Resume" if state == "operator"
                     else "")]
         if s["policy"] is not None:
-            lines.append(f"`{s['policy']}` · box `{s['box_source']}` · {s['policy_steps']}/"
+            guided = f" (guidance {s['box_guidance']:g})" if s["box_guidance"] != 1.0 else ""
+            lines.append(f"`{s['policy']}` · box `{s['box_source']}`{guided} · "
+                         f"{s['policy_steps']}/"
                          f"{s['steps']} steps by the policy · {s['takeovers']} take-overs · "
                          f"inference {s['infer_ms']:.0f} ms")
         if s["error"]:

@@ -57,6 +57,7 @@ BOX_SOURCES = CHOICES  # robograsp/box_sources.py
 STATES = ("idle", "loading", "policy", "operator", "stopped", "error")
 ACTIVE = ("loading", "policy", "operator")
 SNAPSHOT_MAX_AGE = 1.0  # [s] of rig time: an older snapshot is not observed
+MAX_BOX_GUIDANCE = 20.0  # the bound `robograsp eval --box-guidance` has as a dashboard job
 
 
 class PolicyRunError(RoboGraspError):
@@ -69,7 +70,9 @@ class RunConfig:
     ("auto": prompt box if drawn, else the live detector, else the twin's ground truth;
     none for a DP policy); detector: weights of a detector for this run (instead of the
     app's live detector); record: record the run as a source="policy" episode;
-    max_seconds: stop (and save) after this long; num_threads: torch threads."""
+    max_seconds: stop (and save) after this long; num_threads: torch threads;
+    box_guidance: classifier-free guidance weight on the box (RoboGrasp: 1 samples as
+    trained, 2 is what `robograsp eval --box-guidance 2` measured; docs/policies.md)."""
 
     checkpoint: Path
     box: str = "auto"
@@ -79,8 +82,13 @@ class RunConfig:
     device: str = "cpu"
     num_threads: int = 1
     seed: int = 0
+    box_guidance: float = 1.0
 
     def __post_init__(self) -> None:
+        if (isinstance(self.box_guidance, bool) or not isinstance(self.box_guidance, (int, float))
+                or not 0.0 <= self.box_guidance <= MAX_BOX_GUIDANCE):  # NaN fails this too
+            raise ConfigError(f"box guidance must be a number in [0, {MAX_BOX_GUIDANCE:g}], "
+                              f"got {self.box_guidance!r}")
         if self.box not in BOX_SOURCES:
             raise ConfigError(f"box source {self.box!r} unknown; choose from "
                               f"{', '.join(BOX_SOURCES)}")
@@ -239,7 +247,7 @@ class PolicyRunner:
             # Frames are encoded as they come, while the chunk executes: the arm then waits
             # between chunks only for the newest frame and the sampler.
             policy = Policy.load(config.checkpoint, device=config.device, seed=config.seed,
-                                 encode_on_observe=True)
+                                 encode_on_observe=True, box_guidance=config.box_guidance)
             layout = self.robot.twin.task.action_layout
             if tuple(policy.action_layout) != layout:
                 raise PolicyRunError(f"{config.checkpoint}: the policy's action layout "
@@ -431,6 +439,7 @@ class PolicyRunner:
             "checkpoint": str(cfg.checkpoint) if cfg is not None else None,
             "policy": self.policy.kind if self.policy is not None else None,
             "box_source": self.box_source,
+            "box_guidance": cfg.box_guidance if cfg is not None else None,
             "recording": bool(cfg.record) if cfg is not None else False,
             "steps": self.steps,
             "policy_steps": self.policy_steps,

@@ -158,8 +158,14 @@ def test_run_policy_from_the_dashboard_panel(tmp_path: Path, quick_run: Path) ->
         # The run folder under the jobs folder is offered; the form picks it by default.
         assert panel.checkpoint.value == str(quick_run)
         assert panel.record.value
+        assert panel.guidance.value == 1.0  # samples as trained unless the operator asks
+        panel.guidance.value = 2.0  # what docs/results/variants measured
         panel.run()
         wait_for(lambda: app.runner.policy_steps >= 15, 60.0, "15 policy steps")
+        # The policy driving the arm samples with the guidance the form asked for.
+        assert app.runner.policy.box_guidance == 2.0
+        assert app.status()["policy_run"]["box_guidance"] == 2.0
+        wait_for(lambda: "(guidance 2)" in panel.state_md.content, 5.0, "the state line")
         wait_for(lambda: panel.showing_chunk, 5.0, "the action chunk in the 3D scene")
         assert panel.run_btn.disabled and not panel.stop_btn.disabled
         front = app.rig.latest().images["front"]
@@ -176,6 +182,15 @@ def test_run_policy_from_the_dashboard_panel(tmp_path: Path, quick_run: Path) ->
         assert app.status()["policy_run"]["state"] == "stopped"
     finally:
         app.stop()
+
+
+@pytest.mark.parametrize("weight", [-1.0, float("nan"), float("inf"), 25.0, True, "2"])
+def test_a_bad_box_guidance_is_refused_before_anything_loads(quick_run: Path,
+                                                             weight: object) -> None:
+    from robograsp.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="box guidance must be a number in"):
+        RunConfig(quick_run, box_guidance=weight)  # type: ignore[arg-type]
 
 
 def _key(app: TeleopApp, key: str) -> None:
