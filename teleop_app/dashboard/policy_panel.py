@@ -93,7 +93,7 @@ class PolicyPanel:
             self.guidance = gui.add_number(
                 "Box guidance", initial_value=1.0, min=0.0, max=MAX_BOX_GUIDANCE, step=0.5,
                 hint="RoboGrasp: 1 samples as trained; 2 leans harder on the box "
-                     "(twice the sampling work; docs/policies.md)")
+                     "(a batch of two per plan; docs/policies.md)")
             self.record = gui.add_checkbox("Record episode", initial_value=True)
             self.run_btn = gui.add_button("Run policy", icon="player-play", color="green")
             self.stop_btn = gui.add_button("Stop policy", icon="player-stop", color="red",
