@@ -62,6 +62,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         if args.policy_steps < 1:
             raise ConfigError(f"--policy-steps must be >= 1, got {args.policy_steps}")
         preset = replace(preset, policy_steps=args.policy_steps)
+    if args.box_guidance is not None:
+        preset = replace(preset, box_guidance=args.box_guidance)  # checked by the preset
     report = Pipeline(args.out, preset, tuple(args.tasks)).run()
     print(report)
     return 0
@@ -137,4 +139,8 @@ def add_eval_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--box-grasp-type", action="store_true",
                    help="RoboGrasp also reads the grasp strategy of the box's class "
                    "(train --box-grasp-type)")
+    r.add_argument("--box-guidance", type=float, default=None, metavar="W",
+                   help="RoboGrasp's rollouts sample with classifier-free guidance W on the "
+                   "box (eval --box-guidance; default 1: as trained). Recorded with the "
+                   "preset, like --policy-steps")
     r.set_defaults(handler=_cmd_reproduce)

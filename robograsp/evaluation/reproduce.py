@@ -23,7 +23,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 
 from robograsp.collect import CollectConfig, collect
@@ -82,7 +82,11 @@ class Pipeline:
         except (OSError, json.JSONDecodeError) as exc:
             raise ConfigError(f"{path}: unreadable ({exc}); it records the preset this "
                               "folder was started with") from exc
-        changed = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+        # A setting added after the folder was started ran at its default there.
+        defaults = {f.name: f.default for f in fields(ReproducePreset)
+                    if f.default is not MISSING}
+        theirs = {k: theirs.get(k, defaults.get(k)) for k in set(mine) | set(theirs)}
+        changed = sorted(k for k in theirs if mine.get(k) != theirs[k])
         if changed:
             detail = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in changed)
             raise ConfigError(f"{self.out} was started with another preset ({detail}); "
@@ -255,22 +259,30 @@ class Pipeline:
         targets (round-robin), n rollouts per target. The runs of seed k meet the
         placements of evaluation seed SEED_EVAL + k: DP and RoboGrasp the same ones, the
         seeds different ones, none a demo's."""
-        spec = get_task(task)
         jobs = []
         for seed in range(self.preset.train_seeds):
             for split in PLACEMENT_SPLITS:
-                n = eval_episodes_for(split, self.preset)
                 for model in MODELS:
                     path = self.eval_path(task, model, seed, split)
-                    args = ["eval", "--checkpoint", str(self.run_dir(task, model, seed)),
-                            "--task", task, "--episodes", str(n * len(spec.targets)),
-                            "--seed", str(SEED_EVAL + seed), "--placements", split,
-                            "--max-seconds", str(self.preset.max_seconds), "--out", str(path)]
-                    if model == "robograsp" and detector is not None:
-                        args += ["--detector", str(detector["weights"])]
-                    jobs.append((f"eval/{task}/{model}/seed{seed}/{split}", args, [path],
+                    jobs.append((f"eval/{task}/{model}/seed{seed}/{split}",
+                                 self.eval_args(task, model, seed, split, detector), [path],
                                  {"report": str(path), "seed": seed, "split": split}))
         return self._run_parallel(jobs)
+
+    def eval_args(self, task: str, model: str, seed: int, split: str,
+                  detector: dict | None) -> list[str]:
+        """The `robograsp eval` command line of one model, training seed and split."""
+        n = eval_episodes_for(split, self.preset) * len(get_task(task).targets)
+        args = ["eval", "--checkpoint", str(self.run_dir(task, model, seed)),
+                "--task", task, "--episodes", str(n),
+                "--seed", str(SEED_EVAL + seed), "--placements", split,
+                "--max-seconds", str(self.preset.max_seconds),
+                "--out", str(self.eval_path(task, model, seed, split))]
+        if model == "robograsp" and detector is not None:
+            args += ["--detector", str(detector["weights"])]
+        if model == "robograsp" and self.preset.box_guidance != 1.0:
+            args += ["--box-guidance", repr(self.preset.box_guidance)]
+        return args
 
     def run(self) -> Path:
         t0 = time.perf_counter()

@@ -51,7 +51,9 @@ class ReproducePreset:
     box_angle: on wrist-yaw tasks (`reads_angle`), RoboGrasp also reads the box's angle
     (`train --box-angle`), so their detector is an oriented one (`detector export --obb`)
     and its labels carry `grasp_obb_pred`; box_grasp_type: RoboGrasp also reads the grasp
-    strategy of the box's class on every task (`train --box-grasp-type`)."""
+    strategy of the box's class on every task (`train --box-grasp-type`); box_guidance:
+    RoboGrasp's rollouts sample with classifier-free guidance of this weight on the box
+    (`eval --box-guidance`; 1: as trained)."""
 
     name: str
     demo_scale: float
@@ -71,6 +73,11 @@ class ReproducePreset:
     box_conditioning: str = "sum"
     box_angle: bool = False
     box_grasp_type: bool = False
+    box_guidance: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.box_guidance) and self.box_guidance >= 0):
+            raise ConfigError(f"box guidance must be a number >= 0, got {self.box_guidance}")
 
     def reads_angle(self, task: str) -> bool:
         """RoboGrasp reads the box's angle on `task`: box_angle, on a wrist-yaw task (a

@@ -56,7 +56,7 @@ NUMBERS: dict[str, tuple[float, float | str]] = {
     "episodes": (1, 100_000),
     "inference_steps": (1, 1000),
     "action_steps": (1, 1000),
-    "box_guidance": (0.0, 20.0),  # eval: classifier-free guidance weight on the box
+    "box_guidance": (0.0, 20.0),  # eval, reproduce: classifier-free guidance weight on the box
     "seed": (0, 2**32 - 1),
     "lr": (0.0, 1.0),
     "max_seconds": (0.1, 3600.0),

@@ -167,6 +167,44 @@ def test_policy_steps_reach_every_training_and_guard_the_folder(tmp_path: Path) 
     assert bad.returncode == 2 and "--policy-steps must be >= 1, got 0" in bad.stderr
 
 
+def test_box_guidance_reaches_robograsp_rollouts_only_and_guards_the_folder(
+        tmp_path: Path) -> None:
+    """`reproduce --box-guidance 2`: RoboGrasp's evaluations sample with it, DP's never;
+    a folder started at 1 is not resumed at 2, and one started before the setting existed
+    (no `box_guidance` in its preset.json) resumes at the default 1 only."""
+    from robograsp.errors import ConfigError
+
+    guided = replace(get_preset("cpu"), box_guidance=2.0)
+    pipe = Pipeline(tmp_path / "g", guided, ("pick_big",), log=lambda _: None)
+    for split in ("seen", "held-out"):
+        args = pipe.eval_args("pick_big", "robograsp", 1, split, {"weights": "best.pt"})
+        assert args[args.index("--box-guidance") + 1] == "2.0"
+        assert args[args.index("--seed") + 1] == "1001" and "--detector" in args
+        assert "--box-guidance" not in pipe.eval_args("pick_big", "dp", 1, split, None)
+    plain = Pipeline(tmp_path / "plain", get_preset("cpu"), ("pick_big",), log=lambda _: None)
+    assert "--box-guidance" not in plain.eval_args("pick_big", "robograsp", 0, "seen", None)
+    with pytest.raises(ConfigError, match="box_guidance: 1.0 -> 2.0"):
+        Pipeline(tmp_path / "plain", guided, ("pick_big",), log=lambda _: None)
+
+    old = tmp_path / "old"
+    Pipeline(old, get_preset("cpu"), ("pick_big",), log=lambda _: None)
+    record = json.loads((old / "preset.json").read_text())
+    del record["box_guidance"]
+    (old / "preset.json").write_text(json.dumps(record))
+    Pipeline(old, get_preset("cpu"), ("pick_big",), log=lambda _: None)  # resumes
+    with pytest.raises(ConfigError, match="box_guidance: 1.0 -> 2.0"):
+        Pipeline(old, guided, ("pick_big",), log=lambda _: None)
+
+    for bad in ("-1", "nan"):
+        run = subprocess.run([sys.executable, "-m", "robograsp.cli", "reproduce", "--out",
+                              str(tmp_path / "x"), "--box-guidance", bad],
+                             capture_output=True, text=True, timeout=60,
+                             env={**os.environ, "PYTHONPATH": str(REPO)})
+        assert run.returncode == 2 and "box guidance must be a number >= 0" in run.stderr, \
+            run.stderr[-1000:]
+        assert not (tmp_path / "x").exists()
+
+
 def test_every_task_reproduce_runs_has_a_row_label_in_the_report() -> None:
     """The report names each task's rows; a task without a label would end a whole
     reproduction in a KeyError after its last evaluation."""
