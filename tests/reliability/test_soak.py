@@ -38,8 +38,16 @@ def test_a_short_soak_records_every_episode_and_reports(tmp_path: Path,
     # the machine's: on 2 cores it fell from 30 fps to 23 with a load average of 12 beside
     # it, and to 5-12 with two test suites beside it, so it is `make soak`'s figure (its
     # report plots it), not an assert here.
-    full = [e for e in result["episodes"] if e["seconds"] > 6]
-    assert len(full) == 3 and all(e["frames"] > 0 and e["max_gap_s"] < 2.0 for e in full), full
+    episodes = result["episodes"]
+    assert all(e["frames"] > 0 and e["max_gap_s"] < 2.0 for e in episodes), episodes
+    # Together the episodes span the time the operator kept recording (start to save, from
+    # the presses the client sent). Not each one its own 8 s: on a starved machine the app
+    # has taken a key up to 3.5 s late (CI: 11.5, 10.8, 2.6, 0.4 s for 8, 8, 8, 1.4 s of
+    # presses), which moves time from one episode to the next but loses none.
+    toggles = result["toggles"]
+    asked = sum(stop - start for start, stop in zip(toggles[::2], toggles[1::2]))
+    assert len(toggles) == 8 and sum(e["seconds"] for e in episodes) > 0.8 * asked, (
+        toggles, episodes)
     assert len(result["samples"]) >= 10 and summary["detector_hz_median"] > 0
     # The reference thread ran over the whole run, beside the app (its stalls are listed).
     reference = result["reference"]
