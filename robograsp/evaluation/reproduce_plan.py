@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 from robograsp.errors import ConfigError, unknown_choice
+from robograsp.policies.config import check_box_guidance
 from robograsp.tasks.registry import get_task
 from robograsp.tasks.spec import TargetSpec
 
@@ -76,8 +77,7 @@ class ReproducePreset:
     box_guidance: float = 1.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.box_guidance) and self.box_guidance >= 0):
-            raise ConfigError(f"box guidance must be a number >= 0, got {self.box_guidance}")
+        check_box_guidance(self.box_guidance)
 
     def reads_angle(self, task: str) -> bool:
         """RoboGrasp reads the box's angle on `task`: box_angle, on a wrist-yaw task (a

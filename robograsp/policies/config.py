@@ -7,6 +7,7 @@ are found by name in registry.py; a registered third policy reads the fields it 
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
@@ -20,6 +21,17 @@ BOX_CONDITIONING = ("sum", "token")
 PRESETS = ("quick", "cpu", "paper")
 PRECISIONS = ("fp32", "bf16", "auto")
 
+
+
+def check_box_guidance(weight: object, upper: float | None = None) -> float:
+    """The one check of a classifier-free guidance weight on the box (`Policy`, the app's
+    policy runs, `reproduce`): a real number >= 0, and <= upper where the caller bounds it."""
+    ok = (isinstance(weight, (int, float)) and not isinstance(weight, bool)
+          and math.isfinite(weight) and weight >= 0 and (upper is None or weight <= upper))
+    if not ok:
+        wanted = ">= 0" if upper is None else f"in [0, {upper:g}]"
+        raise ConfigError(f"box guidance must be a number {wanted}, got {weight!r}")
+    return float(weight)
 
 @dataclass(frozen=True)
 class PolicyConfig:

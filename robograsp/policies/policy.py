@@ -13,8 +13,6 @@ base frame and the gripper command in [0, 1].
 
 from __future__ import annotations
 
-import math
-
 from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -26,7 +24,7 @@ from robograsp.actions import GRIPPER_MODES, GripperLatch
 from robograsp.data.schema import NO_BOX, NO_OBB, OBB_FIELDS
 from robograsp.errors import ConfigError, unknown_choice
 from robograsp.policies import checkpoint
-from robograsp.policies.config import PolicyConfig, config_from_dict
+from robograsp.policies.config import PolicyConfig, check_box_guidance, config_from_dict
 from robograsp.policies.features import box_features, center_crop, low_dim, resize_image
 from robograsp.policies.normalizer import MinMaxNormalizer
 from robograsp.policies.registry import get_policy
@@ -115,8 +113,7 @@ class Policy:
         self._per_step = hasattr(self.model, "join_steps") and hasattr(self.model,
                                                                         "sample_tokens")
         self.encode_on_observe = encode_on_observe and self._per_step
-        if not math.isfinite(box_guidance) or box_guidance < 0:
-            raise ConfigError(f"box guidance must be a number >= 0, got {box_guidance}")
+        check_box_guidance(box_guidance)
         if box_guidance != 1.0 and not (self.config.use_grasp_box and self._per_step):
             raise ConfigError(f"box guidance {box_guidance}: policy {where} "
                               f"({self.config.policy}) takes no grasp box to guide on")

@@ -38,6 +38,7 @@ from robograsp.data.schema import NO_BOX
 from robograsp.errors import ConfigError, RoboGraspError
 from robograsp.geometry import FloatArray
 from robograsp.policies import checkpoint
+from robograsp.policies.config import check_box_guidance
 from robograsp.sim.observe import Observation
 from robograsp.sim.scene import FRONT_CAMERA
 from teleop_app.control.loop import Plan
@@ -85,10 +86,7 @@ class RunConfig:
     box_guidance: float = 1.0
 
     def __post_init__(self) -> None:
-        if (isinstance(self.box_guidance, bool) or not isinstance(self.box_guidance, (int, float))
-                or not 0.0 <= self.box_guidance <= MAX_BOX_GUIDANCE):  # NaN fails this too
-            raise ConfigError(f"box guidance must be a number in [0, {MAX_BOX_GUIDANCE:g}], "
-                              f"got {self.box_guidance!r}")
+        check_box_guidance(self.box_guidance, MAX_BOX_GUIDANCE)
         if self.box not in BOX_SOURCES:
             raise ConfigError(f"box source {self.box!r} unknown; choose from "
                               f"{', '.join(BOX_SOURCES)}")
