@@ -156,6 +156,7 @@ class TeleopApp:
         self.xr_server.start()
         if dashboard:
             from teleop_app.dashboard.dashboard import Dashboard
+            from teleop_app.dashboard.inputs import ClientFrameCheck
 
             # viser has no authentication: in every mode it listens on an internal
             # loopback port that answers the proxy only (server/viser_gate.py), and the
@@ -164,7 +165,8 @@ class TeleopApp:
             self.dashboard = Dashboard(self._dashboard_parts(), "127.0.0.1", 0)
             viser_gate.verify(self.dashboard.port)
             self.proxy = DashboardProxy(self.cfg.host, self.cfg.port, self.dashboard.port,
-                                        self.policy, self.hosts)
+                                        self.policy, self.hosts,
+                                        check=ClientFrameCheck(self.dashboard.server))
             self.proxy.start()
         # A full collection rescans every object start-up made (models, MuJoCo, viser):
         # 160-180 ms with the GIL held, measured beside a training run, which a 200 Hz
@@ -345,8 +347,11 @@ class TeleopApp:
             "xr_clients": self.xr_server.clients,
             **self.video.status(),  # xr_video_fps, xr_video_age_ms_p50, xr_video_clients
             "control": self.seat.view(),
+            # Messages dropped on an open connection: XR frames that fail their schema,
+            # bus poses, and dashboard frames no widget of the page could send.
             "rejected_messages": self.xr_server.rejected + (
-                self.pose_in.rejected if self.pose_in is not None else 0),
+                self.pose_in.rejected if self.pose_in is not None else 0) + (
+                self.proxy.rejected if self.proxy is not None else 0),
             "rejected_jumps": loop.rejected_jumps,
             # Requests turned away at the door: browser rules (403) and, at the dashboard
             # proxy, a missing token (401). A count that climbs means someone is knocking.

@@ -93,6 +93,8 @@ def test_record_episode_from_dashboard(teleop_app: Any, browser: Any, tmp_path: 
         saved = Path(s["last_saved"])
         assert saved.is_file() and saved.parent == app.out, s
         page.get_by_text(saved.name, exact=True).first.wait_for(state="visible", timeout=5_000)
+        # Every frame the real page sent passed the proxy's input check (dashboard/inputs.py).
+        assert s["rejected_messages"] == 0, app.app.proxy.last_rejected
     finally:
         context.close()
     assert not errors, f"errors on the dashboard page: {errors}"

@@ -120,6 +120,8 @@ def test_drag_and_click_set_the_prompt(goods_app: Any, browser: Any, tmp_path: P
                         else None, 5, "the clicked detection to become the prompt")
         assert clicked.cls == int(item[0])
         assert np.allclose(clicked.grasp_box()[:5], item[:5], atol=1e-6)
+        # The page's camera poses, drags and clicks all passed the proxy's input check.
+        assert _status(app)["rejected_messages"] == 0, app.proxy.last_rejected
     finally:
         context.close()
 
