@@ -204,13 +204,19 @@ def test_the_box_alone_can_choose_the_action(conditioning: str) -> None:
     batch["action"] = torch.tensor([0.6, -0.6])[:, None, None].expand(2, cfg.horizon, 4).clone()
     big = {k: ({c: v.repeat(8, 1, 1, 1, 1) for c, v in val.items()} if k == "images"
                else val.repeat(8, *[1] * (val.ndim - 1))) for k, val in batch.items()}
+    # The learning rate decays to zero: at a constant 3e-3 the model still swings between
+    # modes, and where it stops depends on the CPU's kernels (200 steps on one AMD EPYC
+    # ended on -0.28 / -0.55, both on one side, where another machine had 0.30 / -0.57).
+    steps = 300
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
     g = torch.Generator().manual_seed(0)
-    for _ in range(200):
+    for _ in range(steps):
         opt.zero_grad()
         model(big, g).backward()
         opt.step()
+        schedule.step()
     out = model.eval().sample(batch, torch.Generator().manual_seed(1)).mean(dim=(1, 2))
-    # Each on its own side, well apart (seen: 0.30 / -0.57 on one thread, where the run is
-    # not yet converged; a model blind to the box: -0.62 / -0.63).
+    # Each on its own side, well apart (seen: 0.47 / -0.57 with tokens, 0.43 / -0.58
+    # summed, on one thread; a model blind to the box: -0.62 / -0.63).
     assert out[0] > 0.0 > out[1] and out[0] - out[1] > 0.5, out
