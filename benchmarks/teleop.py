@@ -29,7 +29,7 @@ def _port() -> int:
 
 
 def _frame(seq: int, pos: list[float], squeeze: float) -> str:
-    return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": seq,
+    return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": time.monotonic() * 1000.0,
                        "head": {"p": [0, 1.6, 0], "q": [0, 0, 0, 1]},
                        "controllers": {"right": {"p": pos, "q": [0, 0, 0, 1],
                                                  "buttons": [0, squeeze, 0, 0, 0, 0]}}})

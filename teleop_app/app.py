@@ -344,6 +344,9 @@ class TeleopApp:
             "source": loop.source,
             "safety_state": loop.safety_state,
             "pose_hz": round(self.xr.rate.rate(), 1),
+            # How much later than its sender's quickest the newest pose arrived: a pose
+            # is stale from when it was sent (teleop/xr_input.py SenderClock).
+            "pose_delay_ms": round(self.xr.delay_ms, 1),
             "xr_clients": self.xr_server.clients,
             **self.video.status(),  # xr_video_fps, xr_video_age_ms_p50, xr_video_clients
             "control": self.seat.view(),

@@ -341,7 +341,7 @@ class ControlLoop:
             # already held on it engages afresh below, without a jump).
             self._xr_source = received.source
             self.clutch.release()
-        age = now - received.received
+        age = now - received.sent_at  # from when it was sent: delays on the way count
         if age > self.safety.config.stale_after:
             if self.clutch.engaged:
                 self.clutch.release()  # re-engaging re-anchors: no jump when it resumes

@@ -131,7 +131,8 @@ class SlotXRInput:
         controller = XRController(XRPose(xr.get(row, "pos").copy(), xr.get(row, "quat").copy()),
                                   tuple(buttons), ())
         return ReceivedFrame(XRFrame(0, 0.0, None, {self.hand: controller}),
-                             xr.scalar(row, "received"), str(int(xr.scalar(row, "source"))))
+                             xr.scalar(row, "received"), str(int(xr.scalar(row, "source"))),
+                             xr.scalar(row, "sent"))
 
 
 class ChildLoop(ControlLoop):

@@ -294,12 +294,13 @@ class LoopProcess:
         controller = received.frame.controllers.get(self.xr.hand)
         source = self._sources.setdefault(received.source, len(self._sources))
         if controller is None:
-            row = shared.XR.pack(present=0.0, received=received.received, source=source)
+            row = shared.XR.pack(present=0.0, received=received.received,
+                                 sent=received.sent_at, source=source)
         else:
             row = shared.XR.pack(
                 present=1.0, pos=controller.pose.pos, quat=controller.pose.quat,
                 squeeze=controller.button(SQUEEZE), trigger=controller.button(TRIGGER),
-                received=received.received, source=source)
+                received=received.received, sent=received.sent_at, source=source)
         self._slots["xr"].write(row)
         if not self.config.pose_ticks:
             return

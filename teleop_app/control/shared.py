@@ -134,7 +134,8 @@ class Layout:
 
 
 # The newest frame of the driving hand (app -> loop). source: a number per sending client.
-XR = Layout.of(present=1, pos=3, quat=4, squeeze=1, trigger=1, received=1, source=1)
+XR = Layout.of(present=1, pos=3, quat=4, squeeze=1, trigger=1, received=1, sent=1,
+               source=1)
 
 
 # The arm's newest state (app -> loop); written: when the app wrote it (its heartbeat).

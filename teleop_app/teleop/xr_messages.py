@@ -7,6 +7,11 @@ One JSON object per XR frame, sent by the headset page over the WebSocket:
      "controllers": {"right": {"p": [...], "q": [...], "buttons": [...], "axes": [...]},
                      "left":  {...}}}
 
+`t` is the sender's clock in milliseconds, of any origin but steady (the page sends the XR
+frame time, a DOMHighResTimeStamp); the app judges a pose's age from it, so a pose delayed
+on the way is stale when it arrives (teleop/xr_input.py `SenderClock`). Absent or 0, the
+pose is judged by its arrival alone.
+
 Poses are in the WebXR `local-floor` reference space (metres, y up, -z forward) and
 quaternions in WebXR's (x, y, z, w) order. `buttons` are values in [0, 1] in xr-standard
 gamepad order: 0 trigger, 1 squeeze, 2 touchpad, 3 thumbstick, 4 A/X, 5 B/Y. Anything else

@@ -164,6 +164,9 @@ def test_clutch_moves_arm_by_controller_displacement(teleop_app: Any, headset: A
     assert np.linalg.norm(moved - expected) < EE_TOL, (moved, expected, s)
     assert s["engaged"] and s["source"] == "xr", s
     assert s["rejected_jumps"] == 0 and s["rejected_messages"] == 0, s
+    # The page stamps each frame with its XR frame time (ms), which the app reads as the
+    # headset's clock: on loopback a pose arrives within a few frames of its fastest.
+    assert 0.0 <= s["pose_delay_ms"] < 150.0, s
 
     # Released: the arm holds wherever the hand goes.
     _button(page, "squeeze", 0.0)

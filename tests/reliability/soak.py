@@ -94,10 +94,11 @@ def build_detector(work: Path, task: str) -> Path:
 
 
 def circle_frame(seq: int, t: float) -> str:
-    """An XR frame with the clutch held, the hand on a 10 cm circle every 8 s at time t."""
+    """An XR frame with the clutch held, the hand on a 10 cm circle every 8 s at time t [s];
+    `t` in the message is the sender's clock [ms], as the headset page sends it."""
     a = 2 * math.pi * t / 8.0
     pos = [0.05 * math.cos(a), 1.2 + 0.05 * math.sin(a), -0.3]
-    return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": t,
+    return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": time.monotonic() * 1e3,
                        "head": {"p": [0, 1.6, 0], "q": [0, 0, 0, 1]},
                        "controllers": {"right": {"p": pos, "q": [0, 0, 0, 1],
                                                  "buttons": [0, 1, 0, 0, 0, 0]}}})

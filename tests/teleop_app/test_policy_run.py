@@ -59,7 +59,7 @@ class Headset:
         while self._running.is_set():
             self.seq += 1
             self.xr.push(parse_xr_frame(json.dumps({
-                "v": 1, "type": "xr_frame", "seq": self.seq, "t": self.seq / 60.0,
+                "v": 1, "type": "xr_frame", "seq": self.seq, "t": time.monotonic() * 1000.0,
                 "head": {"p": [0.0, 1.6, 0.0], "q": [0, 0, 0, 1]},
                 "controllers": {"right": {"p": [0.1, 1.2, -0.3], "q": [0, 0, 0, 1],
                                           "buttons": [0.0, self.squeeze, 0, 0, 0, 0],

@@ -22,7 +22,7 @@ POSE_HZ = 100.0
 
 def _frame(seq: int, pos: list[float]) -> object:
     return parse_xr_frame(json.dumps({
-        "v": 1, "type": "xr_frame", "seq": seq, "t": seq / POSE_HZ,
+        "v": 1, "type": "xr_frame", "seq": seq, "t": time.monotonic() * 1000.0,
         "head": {"p": [0.0, 1.6, 0.0], "q": [0, 0, 0, 1]},
         "controllers": {"right": {"p": pos, "q": [0, 0, 0, 1],
                                   "buttons": [0.0, 1.0, 0, 0, 0, 0], "axes": [0, 0, 0, 0]}}}))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import time
 from pathlib import Path
 
 import aiohttp
@@ -19,9 +20,15 @@ from tests.teleop_app.conftest import run_async, start_app
 RATE = 90.0  # Quest frame rate [Hz]
 
 
+def sent_ms() -> float:
+    """A frame's `t`: the sender's clock in ms, as the page sends its XR frame time (the
+    app judges a pose's age from it; teleop/xr_input.py SenderClock)."""
+    return time.monotonic() * 1000.0
+
+
 def xr_frame(seq: int, pos: list[float], squeeze: float = 0.0, trigger: float = 0.0,
              a: float = 0.0, b: float = 0.0) -> str:
-    return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": seq / RATE,
+    return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": sent_ms(),
                        "head": {"p": [0.0, 1.6, 0.0], "q": [0, 0, 0, 1]},
                        "controllers": {"right": {"p": pos, "q": [0, 0, 0, 1],
                                                  "buttons": [trigger, squeeze, 0, 0, a, b],
@@ -107,6 +114,54 @@ def test_silent_stream_disengages_within_the_watchdog(app: TeleopApp) -> None:
                 s_later = await _status(session, _base(app))
                 np.testing.assert_allclose(s_later["ee_pos"], s["ee_pos"], atol=0.002)
     run_async(scenario())
+
+
+@pytest.mark.parametrize("loop_process", [True, False], ids=["process", "thread"])
+def test_a_pose_delayed_on_the_way_is_stale_when_it_arrives(tmp_path: Path,
+                                                           loop_process: bool) -> None:
+    """From some moment on, every frame reaches the app half a second after the headset sent
+    it (held up in the network, or queued behind others in a starved app): after a gap,
+    the frames arrive at the headset's rate, each looking new by its arrival. Their `t` says
+    when they were sent. The arm must not follow them, and must follow again once the
+    frames are on time."""
+    app = start_app(tmp_path, loop_process=loop_process)
+    delay = 0.5  # [s]
+
+    async def scenario() -> None:
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(f"{_base(app)}/ws") as ws:
+                hs = Headset(ws)
+                p0, p1 = [0.0, 1.2, -0.3], [0.0, 1.2, -0.4]  # p1: 10 cm forward
+                await hs.hold(p0, 0.5, squeeze=1.0)
+                s0 = await _status(session, _base(app))
+                assert s0["engaged"] and s0["pose_delay_ms"] < 100, s0
+                # 1.5 s of a move to p1, each frame stamped when made, delivered `delay` later.
+                queue: list[tuple[float, str]] = []
+                n = int(1.5 * RATE)
+                for k in range(n):
+                    p = list(np.asarray(p0) + (np.asarray(p1) - np.asarray(p0)) * k / (n - 1))
+                    queue.append((time.monotonic(), xr_frame(hs.seq, p, squeeze=1.0)))
+                    hs.seq += 1
+                    while queue and time.monotonic() - queue[0][0] >= delay:
+                        await ws.send_str(queue.pop(0)[1])
+                    await asyncio.sleep(1.0 / RATE)
+                s1 = await _status(session, _base(app))
+                seen = {k: s1[k] for k in ("engaged", "pose_delay_ms", "ee_pos", "safety_state")}
+                assert not s1["engaged"] and s1["pose_delay_ms"] > 400, seen
+                np.testing.assert_allclose(s1["ee_pos"], s0["ee_pos"], atol=0.003)
+                # On time again: the clutch engages afresh (re-anchored, no jump) and the
+                # arm follows the hand.
+                await hs.hold(p1, 0.3, squeeze=1.0)
+                await hs.move(p1, p0, 0.5, squeeze=1.0)
+                await hs.hold(p0, 0.5, squeeze=1.0)
+                s2 = await _status(session, _base(app))
+                assert s2["engaged"] and s2["pose_delay_ms"] < 100, s2
+                moved = np.subtract(s2["ee_pos"], s1["ee_pos"])
+                np.testing.assert_allclose(moved, [-0.10, 0.0, 0.0], atol=0.015)
+    try:
+        run_async(scenario())
+    finally:
+        app.stop()
 
 
 def test_malformed_messages_are_counted_and_never_move_the_arm(app: TeleopApp) -> None:
@@ -228,7 +283,7 @@ def test_thumbstick_click_calibrates_the_heading(app: TeleopApp) -> None:
     yaw = [0.0, float(np.sin(np.pi / 4)), 0.0, float(np.cos(np.pi / 4))]  # +90° about y
 
     def frame(seq: int, pos: list[float], squeeze: float = 0.0, stick: float = 0.0) -> str:
-        return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": seq / RATE,
+        return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": sent_ms(),
                            "head": {"p": [0.0, 1.6, 0.0], "q": yaw},
                            "controllers": {"right": {"p": pos, "q": [0, 0, 0, 1],
                                                      "buttons": [0, squeeze, 0, stick, 0, 0],
@@ -278,7 +333,7 @@ def test_rolling_the_controller_turns_the_wrist_and_the_episode_records_the_yaw(
 
     def frame(seq: int, angle: float, squeeze: float = 0.0, a: float = 0.0) -> str:
         q = [0.0, 0.0, -float(np.sin(angle / 2)), float(np.cos(angle / 2))]  # about XR -z
-        return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": seq / RATE,
+        return json.dumps({"v": 1, "type": "xr_frame", "seq": seq, "t": sent_ms(),
                            "head": {"p": [0.0, 1.6, 0.0], "q": [0, 0, 0, 1]},
                            "controllers": {"right": {"p": [0.0, 1.2, -0.3], "q": q,
                                                      "buttons": [0, squeeze, 0, 0, a, 0],
