@@ -73,17 +73,30 @@ CLI_KINDS = pytest.mark.parametrize("evil", ("torch.save", "inside a real checkp
                                     indirect=True)
 
 
+@pytest.fixture(scope="module")
+def proven(tmp_path_factory: pytest.TempPathFactory, tiny_detector: Path) -> set[str]:
+    """The kinds of crafted file shown to run code when loaded without the safe loader:
+    one file of each kind, all loaded in one process (a process start with torch costs
+    seconds; the proof is of `craft`, the same for every test)."""
+    folder = tmp_path_factory.mktemp("proof")
+    files = {kind: craft(kind, folder / f"{i}" / "best.pt", folder / f"marker{i}",
+                         tiny_detector) for i, kind in enumerate(KINDS)}
+    unsafe = ("import sys, torch\n"
+              "for path in sys.argv[1:]:\n"
+              "    try: torch.load(path, weights_only=False)\n"
+              "    except Exception: pass\n")
+    subprocess.run([sys.executable, "-c", unsafe, *map(str, files.values())],
+                   capture_output=True, timeout=120, check=False)
+    return {kind for i, kind in enumerate(KINDS) if (folder / f"marker{i}").exists()}
+
+
 @pytest.fixture(params=KINDS)
-def evil(request: pytest.FixtureRequest, tmp_path: Path, tiny_detector: Path
-         ) -> tuple[Path, Path]:
+def evil(request: pytest.FixtureRequest, tmp_path: Path, tiny_detector: Path,
+         proven: set[str]) -> tuple[Path, Path]:
     """(best.pt, marker) for one kind of crafted file, proven to run code when loaded
     without the safe loader."""
-    proof = tmp_path / "proof_marker"
-    twin = craft(request.param, tmp_path / "proof" / "best.pt", proof, tiny_detector)
-    unsafe = "import sys, torch; torch.load(sys.argv[1], weights_only=False)"
-    subprocess.run([sys.executable, "-c", unsafe, str(twin)], capture_output=True,
-                   timeout=120, check=False)
-    assert proof.exists(), "the crafted file does not run code: the test would prove nothing"
+    assert request.param in proven, (
+        f"a crafted {request.param!r} file does not run code: the test would prove nothing")
     marker = tmp_path / "MARKER"
     return craft(request.param, tmp_path / "downloads" / "best.pt", marker, tiny_detector), \
         marker
