@@ -95,16 +95,8 @@ class XRInput:
         """source: the sending client; when it changes (another operator took the seat)
         buttons already held on the new headset are not taken as presses."""
         now = time.monotonic() if received is None else received
-        sent = None
-        if frame.t > 0:  # a frame without its sender's clock is judged by arrival alone
-            clock = self._clocks.get(source)
-            if clock is None:
-                if len(self._clocks) >= MAX_SENDERS:  # clients come and go; keep the newest
-                    del self._clocks[next(iter(self._clocks))]
-                clock = self._clocks.setdefault(source, SenderClock())
-            delay = clock.delay(frame.t / 1000.0, now)
-            self.delay_ms = delay * 1000.0
-            sent = now - delay
+        with self._lock:  # the XR server's and the bus's threads both push
+            sent = self._sent(frame, now, source)
         received_frame = ReceivedFrame(frame, now, source, sent)
         with self._lock:
             new_source = self._latest is not None and self._latest.source != source
@@ -123,6 +115,20 @@ class XRInput:
                     and self.on_button is not None):
                 self.on_button(name)
             self._pressed[index] = pressed
+
+    def _sent(self, frame: XRFrame, now: float, source: str) -> float | None:
+        """When `frame` left `source`, on this clock (None: it carries no clock, and is
+        judged by its arrival alone). Called under the lock."""
+        if frame.t <= 0:
+            return None
+        clock = self._clocks.get(source)
+        if clock is None:
+            if len(self._clocks) >= MAX_SENDERS:  # clients come and go; keep the newest
+                del self._clocks[next(iter(self._clocks))]
+            clock = self._clocks[source] = SenderClock()
+        delay = clock.delay(frame.t / 1000.0, now)
+        self.delay_ms = delay * 1000.0
+        return now - delay
 
     def latest(self) -> ReceivedFrame | None:
         with self._lock:
