@@ -100,9 +100,10 @@ async def _open(session: aiohttp.ClientSession, app: TeleopApp) -> Tab:
                                   headers={"Origin": f"http://127.0.0.1:{port}"},
                                   protocols=[f"viser-v{viser.__version__}"])
     tab = Tab(ws)
-    clients = len(app.dashboard.server.get_clients())
+    # Told apart by id, not counted: a tab closed just before may still be leaving.
+    known = set(app.dashboard.server.get_clients())
     await tab.send(_camera())  # viser counts a tab as connected once it has its camera
-    await _until(lambda: len(app.dashboard.server.get_clients()) > clients, "the tab to join")
+    await _until(lambda: set(app.dashboard.server.get_clients()) - known, "the tab to join")
     return tab
 
 
