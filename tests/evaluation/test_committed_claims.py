@@ -62,8 +62,8 @@ def _pbc(a: str, b: str, seeds: tuple[int, ...] = (0, 1)):  # type: ignore[no-un
 
 
 def test_pick_big_confusers_reports_say_how_they_sampled() -> None:
-    """All six on evaluation seed 1000's 80 placements; only the w2 ones with guidance."""
-    for seed in (0, 1):
+    """All nine on evaluation seed 1000's 80 placements; only the w2 ones with guidance."""
+    for seed in (0, 1, 2):
         for policy, suffix, guidance in (("dp", "", 1.0), ("robograsp", "", 1.0),
                                          ("robograsp", "_w2", 2.0)):
             data = json.loads((RESULTS / PBC.format(policy, seed, suffix)).read_text())
@@ -103,3 +103,30 @@ def test_pick_big_confusers_box_guidance_lifts_robograsp_past_dp() -> None:
     assert row.to_json(True)["paired"]["mcnemar_p"] < 1e-6
     _, row = _pbc("dp", "robograsp_w2", (1,))  # seed 1 alone: level
     assert (row.a, row.b) == (54, 58) and row.to_json(True)["paired"]["mcnemar_p"] > 0.05
+
+
+def test_pick_big_confusers_third_seed_dp_s_seed_1_was_the_outlier() -> None:
+    _, row = _pooled(PBC.format("dp", 0, ""), PBC.format("dp", 2, ""))
+    assert (row.a, row.b, row.only_a, row.only_b) == (22, 19, 11, 8)
+    assert row.to_json(True)["paired"]["mcnemar_p"] > 0.05  # seeds 0 and 2 level
+    _, row = _pooled(PBC.format("dp", 1, ""), PBC.format("dp", 2, ""))
+    assert (row.a, row.b, row.only_a, row.only_b) == (54, 19, 35, 0)
+    assert row.to_json(True)["paired"]["mcnemar_p"] < 1e-6
+
+
+def test_pick_big_confusers_over_three_seeds_robograsp_beats_dp() -> None:
+    """As trained: level over seeds 0-1, ahead with seed 2 added (pooled pairs); guided:
+    ahead in every seed."""
+    seeds = (0, 1, 2)
+    c, row = _pbc("dp", "robograsp", seeds)
+    assert c.paired and (row.a, row.b, row.a_n, row.only_a, row.only_b) == (95, 120, 240, 19, 44)
+    assert row.to_json(True)["paired"]["mcnemar_p"] < 0.01
+    c, row = _pbc("robograsp", "robograsp_w2", seeds)
+    assert c.paired and (row.a, row.b, row.only_a, row.only_b) == (120, 160, 0, 40)
+    assert row.to_json(True)["paired"]["mcnemar_p"] < 1e-9
+    c, row = _pbc("dp", "robograsp_w2", seeds)
+    assert c.paired and (row.a, row.b, row.a_n, row.only_a, row.only_b) == (95, 160, 240, 9, 74)
+    assert row.to_json(True)["paired"]["mcnemar_p"] < 1e-9
+    for seed in seeds:  # the guided policy ahead of DP in each seed on its own
+        _, row = _pbc("dp", "robograsp_w2", (seed,))
+        assert row.b > row.a, seed
