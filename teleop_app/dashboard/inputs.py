@@ -28,7 +28,7 @@ from typing import Any
 import msgspec
 import viser
 
-MAX_TEXT = 4096  # [characters] a path or an options line; the page sends no more
+MAX_TEXT = 4096  # [characters] more than any path or options line an operator types
 MAX_ITEMS = 10_000  # values walked per frame looking for a non-finite number
 
 
@@ -105,7 +105,7 @@ class ClientFrameCheck:
             return "not a viser message"
         kind = message["type"]
         if _non_finite(message):
-            return f"a non-finite number in {kind}"
+            return f"a non-finite number (or over {MAX_ITEMS} values) in {kind}"
         if kind != "GuiUpdateMessage":
             return None  # viser decodes the rest against its own message classes
         updates, uuid = message.get("updates"), message.get("uuid")
