@@ -96,9 +96,7 @@ class XRInput:
         buttons already held on the new headset are not taken as presses."""
         now = time.monotonic() if received is None else received
         with self._lock:  # the XR server's and the bus's threads both push
-            sent = self._sent(frame, now, source)
-        received_frame = ReceivedFrame(frame, now, source, sent)
-        with self._lock:
+            received_frame = ReceivedFrame(frame, now, source, self._sent(frame, now, source))
             new_source = self._latest is not None and self._latest.source != source
             self._latest = received_frame
             self.frames += 1
